@@ -106,7 +106,7 @@ def feedback_text(fb: FeedbackRecord) -> str:
     acts = [f"γ={fb.radius_px:.1f}px", f"α={fb.alpha:.3g}", f"β={fb.beta:.3g}",
             "update" if fb.classifier_updated else "no update"]
     if fb.vrv_reset:
-        acts.append("reset VR-V")
+        acts.append("reset VR-V (off an occluder)" if fb.vrv_rejected_xy else "reset VR-V")
     if fb.reinitialised:
         acts.append("REINIT")
     if fb.ct_reset:

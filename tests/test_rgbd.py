@@ -147,16 +147,49 @@ def _with_feedback(**changes) -> RGBDParams:
     return dataclasses.replace(p, feedback=dataclasses.replace(p.feedback, **changes))
 
 
-def test_glove1_reacquired_by_the_depth_histogram_after_the_occluder_leaves():
+@pytest.fixture(scope="module")
+def glove1_full():
+    """Full-length glove1 (seed 0), decoded once: (sequence, its ground truth, the frames, a runner)."""
+    seq = make_scenario("glove1", seed=0)
+    data = [(seq.load_colour(i), seq.load_depth(i)) for i in range(len(seq))]
+
+    def run(params: RGBDParams | None = None, seed: int = 0):
+        return list(run_sequence(registry.create("rgbd", params, seed=seed), data, seq.ground_truth[0].box_xywh))
+
+    return seq, seq.ground_truth, run
+
+
+def test_glove1_reacquired_by_the_depth_histogram_after_the_occluder_leaves(glove1_full):
     # Full length: on this occlusion VR-V follows the occluder away and the frozen classifier scores the
     # reappeared glove below its reference, so neither the agreement nor the score test passes for ~30
     # frames; the depth histogram at CT's detection matches the pre-loss one within a few frames.
-    gt, records = _run("glove1", 600)
+    _, gt, run = glove1_full
+    records = run()
     (first, last), = _absent_stretches(gt)
     assert _reacquired_within(gt, records, last + 1, 15)
     assert any(r.detail.reinitialised for r in records[last + 1 : last + 16])
-    _, without = _run("glove1", 600, params=_with_feedback(recover_by_depth=False))
+    without = run(_with_feedback(recover_by_depth=False))
     assert not _reacquired_within(gt, without, last + 1, 15)
+
+
+def test_vrv_on_an_occluder_is_reset_while_cts_box_still_holds_the_target(glove1_full):
+    # The second glove1 board slides in from the side: VR-V jumps onto it (0.5 m nearer) while the glove
+    # is still fully visible and CT is on it. Without the surface check that jump is row 6: lost.
+    seq, gt, run = glove1_full
+    records = run()
+    rejected = [r for r in records[1:] if r.detail.vrv_rejected_xy is not None]
+    assert rejected, "VR-V jumps onto an occluder at least once on glove1"
+    for r in rejected:
+        d = r.detail
+        assert d.mode is Mode.TRACKING and d.vrv_reset and not d.classifier_updated
+        assert d.vrv_xy == d.ct_measured_xy != d.vrv_rejected_xy
+        assert d.d_cd_px == 0.0
+    visible = [i for i in range(1, len(gt)) if seq.visibility[i].visible_px >= 0.95 * seq.visibility[i].outline_px]
+
+    def absent_while_visible(recs) -> int:
+        return sum(recs[i].box_xywh is None for i in visible)
+
+    assert absent_while_visible(records) < absent_while_visible(run(_with_feedback(vrv_surface_check=False)))
 
 
 def test_glove2_reacquired_within_15_frames_of_coming_back_into_view_on_every_seed():
@@ -204,3 +237,48 @@ def test_vrv_fused_into_cts_kalman_keeps_the_box_on_the_target_on_approach():
     _, ct_only = _run("approach", 300, seed=2, params=_with_feedback(fuse_vrv=False))
     assert _sr(gt, fused) >= 95.0
     assert _sr(gt, ct_only) < _sr(gt, fused) - 10.0
+
+
+def _scene_tracker(**feedback) -> tuple[RGBDTracker, np.ndarray, np.ndarray]:
+    """An rgbd tracker initialised on a flat 1.5 m target (box 40×40 at (60, 40)) before a 3 m wall."""
+    colour = np.random.default_rng(1).integers(0, 255, (160, 240, 3), dtype=np.uint8)
+    depth = np.full((160, 240), 3.0, np.float32)
+    depth[40:80, 60:100] = 1.5
+    tracker = RGBDTracker(_with_feedback(**feedback), 0)
+    tracker.init(colour, depth, BoxXYWH(60, 40, 40, 40))
+    return tracker, colour, depth
+
+
+def test_depth_profile_leaves_out_an_occluder_in_front_and_needs_enough_target():
+    tracker, _, depth = _scene_tracker()
+    box = BoxXYWH(55, 35, 50, 50)  # the target plus a rim of wall
+    clear = tracker._profile(depth, box)
+    covered = depth.copy()
+    covered[35:85, 85:105] = 0.9  # an occluder 0.6 m nearer over 40 % of the box (a quarter of the target)
+    assert clear is not None
+    ignored = tracker._profile(covered, box)
+    assert ignored is not None
+    import cv2
+
+    assert cv2.compareHist(clear, ignored, cv2.HISTCMP_BHATTACHARYYA) < 0.15
+    counted, _, _ = _scene_tracker(profile_ignore_nearer=False)
+    assert cv2.compareHist(clear, counted._profile(covered, box), cv2.HISTCMP_BHATTACHARYYA) > 0.4
+    sliver = depth.copy()
+    sliver[35:85, 70:105] = 0.9  # 30 of 40 target columns covered: 16 % of the readings left at 1.5 m
+    assert tracker._profile(sliver, box) is None
+    assert _scene_tracker(recover_fill_min=0.1)[0]._profile(sliver, box) is not None
+
+
+def test_densest_target_depth_boxes_are_separate_surfaces_densest_first():
+    tracker, _, depth = _scene_tracker(recover_depth_peaks=3)
+    scene = depth.copy()
+    scene[40:80, 60:100] = 3.0
+    scene[100:160, 150:180] = 1.5  # a hand at the target's depth: 30×60, the densest 40×40 box holds 1200
+    scene[20:50, 20:50] = 1.5  # the target half hidden: 30×30 readings
+    peaks = tracker._densest_at_target_depth(scene)
+    assert len(peaks) == 2  # a third box would only hold readings of the first two again
+    (hx, hy), (tx, ty) = peaks
+    assert 150 <= hx <= 180 and 100 <= hy <= 160
+    assert 20 <= tx <= 50 and 20 <= ty <= 50
+    one, _, _ = _scene_tracker(recover_depth_peaks=1)
+    assert len(one._densest_at_target_depth(scene)) == 1

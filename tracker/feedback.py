@@ -181,6 +181,25 @@ class FeedbackParams:
         "frozen classifier search around that box too. Costs one box filter and one CT search per "
         "lost frame.",
     )
+    recover_depth_peaks: int = param(
+        3, unit="boxes", lo=1, hi=10, step=1, symbol="", group="lost",
+        doc="With recover_depth_search: how many of the densest target-depth boxes (each at least a box "
+        "from the others) are tested and searched by CT. More than one: the hand holding the target is "
+        "at its depth too and is the densest box while the target is still half hidden. Each costs "
+        "one CT search and one profile per lost frame.",
+    )
+    profile_ignore_nearer: bool = param(
+        True, group="lost",
+        doc="The depth profile of the recovery test leaves out readings more than depth_gate_m in front "
+        "of the box's target-depth surface: an occluder still covering part of the box does not hide "
+        "a target coming out from behind it (`glove1`: re-acquired 2 frames sooner per occlusion).",
+    )
+    recover_fill_min: float = param(
+        0.3, unit="", lo=0.0, hi=1.0, step=0.05, symbol="", group="lost",
+        doc="Fraction of a box's valid readings within depth_gate_m of the target depth below which its "
+        "profile is no evidence of the target (recover_by_depth). Without it, profile_ignore_nearer lets "
+        "a sliver of target beside the occluder match (`note`: SR 98 → 95 %).",
+    )
     recover_hist_max: float = param(
         0.2, unit="", lo=0.0, hi=1.0, step=0.01, symbol="", group="lost",
         doc="Largest Bhattacharyya distance to the pre-loss depth profile model that counts as the "
@@ -230,6 +249,21 @@ class FeedbackParams:
         1.0, unit="×", lo=0.01, hi=1000.0, step=0.1, symbol="", group="fusion",
         doc="Measurement noise of VR-V's position in CT's Kalman filter, as a multiple of CT's own "
         "measurement noise α·r. Smaller: the output follows VR-V more.",
+    )
+    vrv_surface_check: bool = param(
+        True, group="fusion",
+        doc="Beyond the paper: while tracking, if VR-V's target depth is depth_gate_m or more off the "
+        "smoothed target depth (it moved onto another surface, e.g. an occluder sliding in front) while "
+        "at least vrv_surface_fill of the readings in CT's box are still at the target's depth, VR-V is "
+        "reset to I_C(n+1) before the measures are taken (Table 1's \"Reset VR-V\") and the classifier "
+        "does not update on that frame. Without it the jump lands in row 6 and the target is declared "
+        "lost while fully visible (`glove1`, an occluder approaching from the side).",
+    )
+    vrv_surface_fill: float = param(
+        0.5, unit="", lo=0.0, hi=1.0, step=0.05, symbol="", group="fusion",
+        doc="Fraction of the valid readings in CT's box within depth_gate_m of the target depth needed to "
+        "keep CT's box as the target when VR-V jumps surfaces (vrv_surface_check). Smaller: CT is kept "
+        "further into an occlusion (at 0.3 `note` loses its occlusion and SR falls 98 → 56 %).",
     )
     ct_reset_frames: int = param(
         5, unit="frames", lo=0, hi=1000, step=1, symbol="", group="fusion",
@@ -328,6 +362,8 @@ class Evidence:
     """CT's best score / the reference score while tracking well (recovery test only)."""
     depth_match: bool | None = None
     """A candidate position's depth histogram matches the pre-loss one (``recover_by_depth`` only)."""
+    surface_lost: bool = False
+    """VR-V left the target's depth and CT's box does not hold it either (``vrv_surface_check``)."""
 
 
 @dataclass(frozen=True)
@@ -532,8 +568,9 @@ def recovery_evidence(evidence: Evidence, params: FeedbackParams) -> bool:
 
 
 def is_failure_cell(row: TableRow, evidence: Evidence, params: FeedbackParams) -> bool:
-    """Rows 6/9 (Reinitialization), or — with ``score_failure`` — CT's score collapsed, whatever the row."""
-    if row.reinit:
+    """Rows 6/9 (Reinitialization); or, whatever the row, the target's surface is lost
+    (``vrv_surface_check``) or — with ``score_failure`` — CT's score collapsed."""
+    if row.reinit or evidence.surface_lost:
         return True
     return (
         params.score_failure
@@ -690,3 +727,6 @@ class FeedbackRecord:
     scale: float
     """Box size / the initial box size."""
     frames_since_failure: int
+    vrv_rejected_xy: tuple[float, float] | None = None
+    """VR-V's own centre when the surface check rejected it (``vrv_surface_check``): ``vrv_xy`` is then
+    I_C(n+1), where VR-V was reset before the measures were taken."""

@@ -36,12 +36,20 @@ Beyond the paper (each switchable; the ``paper`` preset turns all of them off):
   with VR-V and the depth histogram steady, VR-V's position is a second measurement of CT's filter,
   so the output sits between the two trackers (the paper outputs CT's). On ``approach`` CT's box
   crept 10–18 px off the target while VR-V stayed within 2 px (SR 95.3 → 100 over 5 seeds).
+* **VR-V on an occluder** (``vrv_surface_check``): while tracking, VR-V's target depth
+  ``depth_gate_m`` or more in front of the target's means VR-V has jumped onto something nearer. If
+  CT's box still holds the target's surface (``vrv_surface_fill`` of its readings) VR-V is reset to
+  I_C(n+1) before the measures are taken and the classifier skips the frame (on ``glove1`` a board
+  sliding in made row 6 fire while the glove was fully visible); if not, an occluder has taken both
+  boxes and the frame is a failure whatever its row (on ``note`` the board otherwise pulls both
+  trackers along and the classifier learns it).
 * **Recovery by depth** (``recover_by_depth``, ``recover_depth_search``): while lost, the depth
-  profile (histogram centred on the box's own target-depth surface, :meth:`RGBDTracker._profile`) at
-  CT's detection, at VR-V's position and at the frame's densest box of target-depth readings is
-  compared with a running model of the profiles of steady pre-loss frames; a match re-initialises
-  both trackers there. The frozen classifier also searches around that densest box, so the CT-score
-  test can pass where the target's depth is. On ``glove1`` VR-V follows the occluder away and the
+  profile (histogram centred on the box's own target-depth surface, :meth:`RGBDTracker._profile`,
+  without readings in front of it: ``profile_ignore_nearer``) at CT's detection, at VR-V's position
+  and at the frame's ``recover_depth_peaks`` densest boxes of target-depth readings is compared with
+  a running model of the profiles of steady pre-loss frames; a match re-initialises both trackers
+  there. The frozen classifier also searches around those boxes, so the CT-score test can pass
+  where the target's depth is. On ``glove1`` VR-V follows the occluder away and the
   frozen classifier scores the reappeared glove as background, so agreement alone took 30–97 frames;
   by depth it takes 8. On ``note`` VR-V and CT's wide search follow the occluder off to the right;
   without the search at the densest box 3 of 5 seeds never re-acquire (SR 51 %), with it all do in
@@ -62,6 +70,7 @@ The result's ``detail`` is a :class:`tracker.feedback.FeedbackRecord`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import TypeVar
@@ -245,30 +254,39 @@ class RGBDTracker(Tracker):
         measure. Centred on the target's depth, not on a fixed grid, a target back 3 cm nearer keeps
         its profile; on the fixed grid of :meth:`_hist` that shift moved mass between the 10 cm bins
         and the Bhattacharyya distance of the reappeared target reached 0.25–0.35 (`note`, `glove1`).
-        None when the box has no reading near the target depth."""
+
+        With ``profile_ignore_nearer`` readings more than ``depth_gate_m`` in front of that surface
+        (an occluder still covering part of the box) are left out, so a target coming out from behind
+        an occluder matches its model before the occluder has left the box. None when fewer than
+        ``recover_fill_min`` of the box's readings are near the target depth (none at all by default
+        off): a box that is mostly occluder or background is no evidence of the target."""
         if self._depth_smooth is None:
             return None
         fb = self.params.feedback
         readings = box_readings(depth_m, box)
         near = readings[np.abs(readings - np.float32(self._depth_smooth)) < fb.depth_gate_m]
-        if near.size == 0:
+        if near.size == 0 or near.size < fb.recover_fill_min * readings.size:
             return None
+        surface = float(np.median(near))
+        if fb.profile_ignore_nearer:
+            readings = readings[readings > np.float32(surface - fb.depth_gate_m)]
         # The surface's depth at the middle of a bin, not on an edge, where noise would split it in two.
-        lo = float(np.median(near)) - fb.hist_bin_m * (self._n_bins // 2 + 0.5)
+        lo = surface - fb.hist_bin_m * (self._n_bins // 2 + 0.5)
         return _hist_of(readings, lo, self._n_bins, fb.hist_bin_m)
 
     def _depth_back_at(
         self, depth_m: np.ndarray, ct_meas: tuple[float, float],
-        vrv_xy: tuple[float, float] | None, dense_xy: tuple[float, float] | None,
+        vrv_xy: tuple[float, float] | None, dense_xys: list[tuple[float, float]],
     ) -> tuple[float, float] | None:
-        """While lost (``recover_by_depth``): CT's detection, VR-V's position or the densest
-        target-depth box, whichever has the depth profile (:meth:`_profile`) nearest the pre-loss
+        """While lost (``recover_by_depth``): CT's detection, VR-V's position or one of the densest
+        target-depth boxes, whichever has the depth profile (:meth:`_profile`) nearest the pre-loss
         model, if within ``recover_hist_max``; else None."""
         if self._good_hist is None:
             return None
-        candidates = [(xy, self._profile(depth_m, self._box_at(xy))) for xy in (ct_meas, vrv_xy, dense_xy) if xy is not None]
+        places = [xy for xy in (ct_meas, vrv_xy) if xy is not None] + dense_xys
         best, best_d = None, self.params.feedback.recover_hist_max
-        for xy, h in candidates:
+        for xy in places:
+            h = self._profile(depth_m, self._box_at(xy))
             if h is None:
                 continue
             d = float(cv2.compareHist(self._good_hist, h, cv2.HISTCMP_BHATTACHARYYA))
@@ -276,23 +294,51 @@ class RGBDTracker(Tracker):
                 best, best_d = xy, d
         return best
 
-    def _densest_at_target_depth(self, depth_m: np.ndarray) -> tuple[float, float] | None:
-        """Centre of the box (current size) holding the most readings within ``depth_gate_m`` of the
-        target depth at loss, over the whole frame; None without a target depth or any such reading.
+    def _densest_at_target_depth(self, depth_m: np.ndarray) -> list[tuple[float, float]]:
+        """Centres of the ``recover_depth_peaks`` boxes (current size, not overlapping each other's
+        centres) holding the most readings within ``depth_gate_m`` of the target depth, over the whole
+        frame, densest first; empty without a target depth or any such reading.
 
         VR-V follows the occluder and CT's frozen classifier may prefer background, so neither looks
-        where the occluder uncovers the target; the target's depth does (its histogram then decides)."""
+        where the occluder uncovers the target; the target's depth does (its profile then decides).
+        More than one peak: the hand holding the target sits at its depth too, and while the target
+        is half hidden the hand's box is the densest (`glove1`)."""
         z = self._depth_smooth
         if z is None:
-            return None
+            return []
         mask = (np.abs(depth_m - np.float32(z)) < self.params.feedback.depth_gate_m).astype(np.float32)
         w, h = (max(1, int(round(v))) for v in self.ct.core.box_size)
         counts = cv2.boxFilter(mask, -1, (w, h), normalize=False, borderType=cv2.BORDER_CONSTANT)
-        idx = int(np.argmax(counts))
-        if counts.flat[idx] <= 0.0:
+        peaks: list[tuple[float, float]] = []
+        for _ in range(self.params.feedback.recover_depth_peaks):
+            _, top, _, (cx, cy) = cv2.minMaxLoc(counts)
+            if top <= 0.0:
+                break
+            peaks.append((float(cx), float(cy)))
+            # Suppress centres within one box of this peak: the next peak is another surface.
+            counts[max(cy - h, 0) : cy + h + 1, max(cx - w, 0) : cx + w + 1] = 0.0
+        return peaks
+
+    def _surface_check(self, depth_m: np.ndarray, ct_meas: tuple[float, float], vdet: VRVDetail) -> bool | None:
+        """``vrv_surface_check``: None unless VR-V's target depth is ``depth_gate_m`` or more *in front
+        of* the smoothed target depth — VR-V is on an occluder. Then: does CT's box still hold the
+        target's surface (at least ``vrv_surface_fill`` of its readings within the gate)?
+
+        Only nearer surfaces: VR-V's depth is the median of its box, and on a large box with much
+        background behind the target (the UvA turntable person, 272×385 px) it flips to the
+        background's depth while VR-V is on the target; a test both ways lost the target there on
+        frames it held (SR 100 → 78 %)."""
+        z, z_vrv = self._depth_smooth, vdet.target_depth_m
+        if vdet.position_xy is None or z is None or z_vrv is None:
             return None
-        cy, cx = divmod(idx, counts.shape[1])
-        return float(cx), float(cy)
+        gate = self.params.feedback.depth_gate_m
+        if z_vrv > z - gate:
+            return None
+        readings = box_readings(depth_m, self._box_at(ct_meas))
+        if readings.size == 0:
+            return False
+        fill = float(np.count_nonzero(np.abs(readings - np.float32(z)) < gate)) / readings.size
+        return fill >= self.params.feedback.vrv_surface_fill
 
     def _measure(
         self, ct_meas: tuple[float, float], score: float, vdet: VRVDetail, hist: np.ndarray | None,
@@ -356,29 +402,41 @@ class RGBDTracker(Tracker):
                 if not lost:
                     ct_xy = at_vrv
                     self.ct.reset_kalman(at_vrv)
-        dense_xy = None
+        dense_xys: list[tuple[float, float]] = []
         if lost and fb.recover_by_depth and fb.recover_depth_search:
-            dense_xy = self._densest_at_target_depth(depth_m)
-            if dense_xy is not None:
+            dense_xys = self._densest_at_target_depth(depth_m)
+            for dense_xy in dense_xys:
                 # The frozen classifier also looks where the target's depth is: on `note` VR-V and CT's
                 # wide search follow the occluder while the uncovered target, at the densest
                 # target-depth box, scores 0.9 × its reference there (recovery by score).
                 at_dense, at_dense_score = self._search_around(grey_frame(), dense_xy)
                 if at_dense_score > score:
                     ct_meas, score = at_dense, at_dense_score
+        vrv_rejected = None
+        surface = self._surface_check(depth_m, ct_meas, vdet) if not lost and fb.vrv_surface_check else None
+        if surface:
+            # VR-V moved onto another surface while CT's box still holds the target's: reset VR-V to
+            # I_C(n+1) (Table 1's action for a jumping depth tracker) instead of letting row 6 fire.
+            vrv_rejected = vdet.position_xy
+            self.vrv.reset(ct_meas)
+            vdet = dataclasses.replace(vdet, position_xy=ct_meas, target_depth_m=self._depth_smooth)
+            vrv_xy = ct_meas
         # The target's depth histogram where CT found it (before the correction moves the box).
         hist = self._hist(depth_m, self._box_at(ct_meas))
-        depth_back = (self._depth_back_at(depth_m, ct_meas, vrv_xy, dense_xy)
+        depth_back = (self._depth_back_at(depth_m, ct_meas, vrv_xy, dense_xys)
                       if lost and fb.recover_by_depth else None)
         evidence, ratio = self._measure(ct_meas, score, vdet, hist, None if not lost else depth_back is not None)
+        if surface is False:
+            # Neither tracker is on the target's surface any more: an occluder has taken both boxes.
+            evidence = dataclasses.replace(evidence, surface_lost=True)
         cell = cell_of(evidence, fb)
         row = row_for(cell)
         state, event = next_state(prev_state, row, evidence, fb)
         actions = actions_for(row, state.mode, event, fb)
 
         box = self._box_at(ct_xy)
-        vrv_next = vdet.position_xy
-        vrv_reset = updated = ct_reset = False
+        vrv_reset, vrv_next = vrv_rejected is not None, vdet.position_xy
+        updated = ct_reset = False
         if event is Event.FAILURE:
             # Park the search where the target was last seen well, with zero velocity, so the wide
             # search does not follow the occluder while CT's measurements are distrusted.
@@ -404,7 +462,7 @@ class RGBDTracker(Tracker):
             if fb.fuse_vrv and actions.update_classifier and vdet.position_xy is not None and cell.dd == 0 and cell.sh == 0:
                 ct_xy = self.ct.fuse_measurement(vdet.position_xy, self.params.ct_kalman.kalman.alpha * fb.fuse_vrv_alpha)
                 box = self._box_at(ct_xy)
-            if actions.update_classifier:
+            if actions.update_classifier and vrv_rejected is None:
                 self.ct.core.update(grey_frame(), box)
                 updated = True
                 self._last_good_xy = box.centre
@@ -475,6 +533,7 @@ class RGBDTracker(Tracker):
             box_wh=(float(box.w), float(box.h)),
             scale=self._scale,
             frames_since_failure=state.frames_since_failure,
+            vrv_rejected_xy=vrv_rejected,
         )
         self._state = state
         self._actions = actions
@@ -503,6 +562,7 @@ _PAPER = RGBDParams(
         search_at_vrv=False,
         ct_reset_frames=0,
         fuse_vrv=False,
+        vrv_surface_check=False,
         hist_reference=HistReference.PREVIOUS,
         reinit_hold_frames=10,
     ),

@@ -269,7 +269,7 @@ def actions_html(frame: int, record: FeedbackRecord | None) -> str:
         ("γ used → next", f"{record.radius_px:.1f} → {record.next_radius_px:.1f} px"),
         ("α / β", f"{record.alpha:.3g} / {record.beta:.3g}"),
         ("classifier update", yes(record.classifier_updated)),
-        ("VR-V reset", yes(record.vrv_reset)),
+        ("VR-V reset", yes(record.vrv_reset) + (" (it was on a nearer surface)" if record.vrv_rejected_xy else "")),
         ("reinitialised", yes(record.reinitialised)),
         ("CT re-learnt at VR-V", yes(record.ct_reset)),
         ("scale", f"{record.scale:.2f}"),
