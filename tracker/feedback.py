@@ -175,11 +175,11 @@ class FeedbackParams:
     )
     recover_depth_search: bool = param(
         True, group="lost",
-        doc="With recover_by_depth: also test the box holding the most readings within depth_gate_m of "
-        "the target depth at loss anywhere in the frame (a box filter on the depth mask), not only CT's "
-        "and VR-V's positions — neither looks where an occluder uncovers the target — and let CT's "
-        "frozen classifier search around that box too. Costs one box filter and one CT search per "
-        "lost frame.",
+        doc="With recover_by_depth: also test the recover_depth_peaks boxes holding the most readings "
+        "within depth_gate_m of the target depth at loss anywhere in the frame (a box filter on the depth "
+        "mask), not only CT's and VR-V's positions — neither looks where an occluder uncovers the "
+        "target — and let CT's frozen classifier search around those boxes too. Costs one box filter "
+        "per lost frame.",
     )
     recover_depth_peaks: int = param(
         3, unit="boxes", lo=1, hi=10, step=1, symbol="", group="lost",
@@ -252,12 +252,15 @@ class FeedbackParams:
     )
     vrv_surface_check: bool = param(
         True, group="fusion",
-        doc="Beyond the paper: while tracking, if VR-V's target depth is depth_gate_m or more off the "
-        "smoothed target depth (it moved onto another surface, e.g. an occluder sliding in front) while "
-        "at least vrv_surface_fill of the readings in CT's box are still at the target's depth, VR-V is "
+        doc="Beyond the paper: while tracking, VR-V's target depth depth_gate_m or more in front of the "
+        "smoothed target depth means VR-V jumped onto a nearer surface (an occluder sliding in). If at "
+        "least vrv_surface_fill of the readings in CT's box are still at the target's depth, VR-V is "
         "reset to I_C(n+1) before the measures are taken (Table 1's \"Reset VR-V\") and the classifier "
-        "does not update on that frame. Without it the jump lands in row 6 and the target is declared "
-        "lost while fully visible (`glove1`, an occluder approaching from the side).",
+        "skips the frame — without it the jump lands in row 6 and the target is declared lost while "
+        "fully visible (`glove1`). If not, the occluder has taken both boxes: a failure, whatever the "
+        "row (`note`: the board otherwise pulls both trackers along and the classifier learns it). "
+        "Only nearer surfaces: VR-V's depth (its box's median) flips to the background on a large box "
+        "with much background while VR-V holds the target (UvA turntable: SR 100 → 78 % both ways).",
     )
     vrv_surface_fill: float = param(
         0.5, unit="", lo=0.0, hi=1.0, step=0.05, symbol="", group="fusion",

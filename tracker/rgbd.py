@@ -248,6 +248,11 @@ class RGBDTracker(Tracker):
         lo = centre - self.params.feedback.hist_margin_m
         return target_depth_hist(depth_m, box, lo, self._n_bins, self.params.feedback.hist_bin_m)
 
+    def _at_target_depth(self, depth_m: np.ndarray) -> np.ndarray:
+        """Mask of the readings within ``depth_gate_m`` of the smoothed target depth (set)."""
+        assert self._depth_smooth is not None
+        return np.abs(depth_m - np.float32(self._depth_smooth)) < self.params.feedback.depth_gate_m
+
     def _profile(self, depth_m: np.ndarray, box: BoxXYWH) -> np.ndarray | None:
         """The box's depth histogram on a grid centred on its own target-depth surface (the median of
         its readings within ``depth_gate_m`` of the smoothed target depth): the recovery test's
@@ -264,7 +269,7 @@ class RGBDTracker(Tracker):
             return None
         fb = self.params.feedback
         readings = box_readings(depth_m, box)
-        near = readings[np.abs(readings - np.float32(self._depth_smooth)) < fb.depth_gate_m]
+        near = readings[self._at_target_depth(readings)]
         if near.size == 0 or near.size < fb.recover_fill_min * readings.size:
             return None
         surface = float(np.median(near))
@@ -306,7 +311,7 @@ class RGBDTracker(Tracker):
         z = self._depth_smooth
         if z is None:
             return []
-        mask = (np.abs(depth_m - np.float32(z)) < self.params.feedback.depth_gate_m).astype(np.float32)
+        mask = self._at_target_depth(depth_m).astype(np.float32)
         w, h = (max(1, int(round(v))) for v in self.ct.core.box_size)
         counts = cv2.boxFilter(mask, -1, (w, h), normalize=False, borderType=cv2.BORDER_CONSTANT)
         peaks: list[tuple[float, float]] = []
@@ -337,7 +342,7 @@ class RGBDTracker(Tracker):
         readings = box_readings(depth_m, self._box_at(ct_meas))
         if readings.size == 0:
             return False
-        fill = float(np.count_nonzero(np.abs(readings - np.float32(z)) < gate)) / readings.size
+        fill = float(np.count_nonzero(self._at_target_depth(readings))) / readings.size
         return fill >= self.params.feedback.vrv_surface_fill
 
     def _measure(
