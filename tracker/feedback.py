@@ -98,9 +98,10 @@ class FeedbackParams:
         "before the search widens.",
     )
     lambda1_px: float = param(
-        20.0, unit="px", lo=0.0, hi=1000.0, step=0.5, symbol="λ1", group="bands",
+        30.0, unit="px", lo=0.0, hi=1000.0, step=0.5, symbol="λ1", group="bands",
         doc="d_CD at or above this: the trackers disagree badly (rows 3, 6, 9). Larger: later failure "
-        "detection, fewer false losses.",
+        "detection, fewer false losses. 30 px from the sweep in tracker.rgbd's docstring (20 px: "
+        "glove2 seed 4 loses the glove as it comes back, 90 % against 98 %).",
     )
     eps0_px: float = param(
         25.0, unit="px", lo=0.0, hi=500.0, step=0.5, symbol="ε0", group="bands",

@@ -64,6 +64,11 @@ synthetic scenarios (200 frames, 2 seeds; mean SR): λ1 was the only boundary th
 0.35} and δ1 ∈ {0.35, 0.5} moved the mean by < 1 point; ε0 = 10 cost 7 points (VR-V's ordinary
 frame-to-frame steps then count as jumps and reset it). A second round with ``ct_reset_frames``:
 λ1 = 20 → 88.8 %, 30 → 77.3 %, (λ0, λ1) = (8, 15) → 85.9 %; λ1 = 20 without the CT reset → 69.6 %.
+A third round on the tracker as it is now (full length, 5 seeds, synthetic mean; real UvA sequence
+in brackets): λ1 = 15 / 20 / 25 / 30 → 96.9 / 96.9 / 96.9 / 97.2 % (100 % each), so λ1 = 30: at
+20 px seed 4 of ``glove2`` loses the glove again as it comes back (90 against 98 %). In that
+round, at λ1 = 20, ``depth_gate_m`` = 0.2 / 0.3 / 0.4 → 96.9 / 96.9 / 91.5 % (glove1's boards are
+0.3–0.55 m in front of the glove: a wider gate lets the board pass for the target).
 
 The result's ``detail`` is a :class:`tracker.feedback.FeedbackRecord`.
 """
