@@ -24,6 +24,7 @@ from tracker.feedback import (
     actions_for,
     cell_of,
     classify_event,
+    holding,
     next_mode,
     next_state,
     recovery_evidence,
@@ -286,3 +287,16 @@ def test_score_failure_is_a_failure_only_when_enabled():
     assert classify_event(MachineState(), row1, collapsed, off) is Event.NORMAL
     # Unknown ratio (no positive reference yet) never fails.
     assert classify_event(MachineState(), row1, Evidence(2.0, 1.0, 0.05), on) is Event.NORMAL
+
+
+def test_holding_matches_the_events_of_the_reinit_hold():
+    # rgbd skips its recovery searches exactly on the frames the machine answers HOLDING.
+    params = dataclasses.replace(P, reinit_hold_frames=4)
+    assert not holding(MachineState(), params)
+    row = row_for(Cell(0, 0, 0))
+    agree = Evidence(d_cd_px=1.0, d_d_px=1.0, s_hist=0.0, depth_ratio=1.0)
+    for since in range(6):
+        for mode in (Mode.LOST, Mode.RECOVERING):
+            state = MachineState(mode, since)
+            assert holding(state, params) == (classify_event(state, row, agree, params) is Event.HOLDING)
+            assert holding(state, params) == (since < 3)

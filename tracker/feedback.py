@@ -583,6 +583,11 @@ def is_failure_cell(row: TableRow, evidence: Evidence, params: FeedbackParams) -
     )
 
 
+def holding(state: MachineState, params: FeedbackParams) -> bool:
+    """The next frame falls inside the reinit hold: no recovery test is taken on it."""
+    return state.mode is not Mode.TRACKING and state.frames_since_failure + 1 < params.reinit_hold_frames
+
+
 def classify_event(state: MachineState, row: TableRow, evidence: Evidence, params: FeedbackParams) -> Event:
     """The event this frame's row and evidence amount to in the current mode."""
     if state.mode is Mode.TRACKING:
@@ -590,7 +595,7 @@ def classify_event(state: MachineState, row: TableRow, evidence: Evidence, param
             return Event.FAILURE
         return Event.NORMAL
     if state.mode is Mode.LOST or state.mode is Mode.RECOVERING:
-        if state.frames_since_failure + 1 < params.reinit_hold_frames:
+        if holding(state, params):
             return Event.HOLDING
         if not recovery_evidence(evidence, params):
             return Event.NO_EVIDENCE

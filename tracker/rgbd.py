@@ -97,6 +97,7 @@ from tracker.feedback import (
     Mode,
     actions_for,
     cell_of,
+    holding,
     next_state,
     row_for,
 )
@@ -412,8 +413,10 @@ class RGBDTracker(Tracker):
                 if not lost:
                     ct_xy = at_vrv
                     self.ct.reset_kalman(at_vrv)
+        # During the reinit hold no recovery test is taken: the searches for one would be wasted.
+        testing = lost and fb.recover_by_depth and not holding(prev_state, fb)
         dense_xys: list[tuple[float, float]] = []
-        if lost and fb.recover_by_depth and fb.recover_depth_search:
+        if testing and fb.recover_depth_search:
             dense_xys = self._densest_at_target_depth(depth_m)
             for dense_xy in dense_xys:
                 # The frozen classifier also looks where the target's depth is: on `note` VR-V and CT's
@@ -433,8 +436,7 @@ class RGBDTracker(Tracker):
             vrv_xy = ct_meas
         # The target's depth histogram where CT found it (before the correction moves the box).
         hist = self._hist(depth_m, self._box_at(ct_meas))
-        depth_back = (self._depth_back_at(depth_m, ct_meas, vrv_xy, dense_xys)
-                      if lost and fb.recover_by_depth else None)
+        depth_back = self._depth_back_at(depth_m, ct_meas, vrv_xy, dense_xys) if testing else None
         evidence, ratio = self._measure(ct_meas, score, vdet, hist, None if not lost else depth_back is not None)
         if surface is False:
             # Neither tracker is on the target's surface any more: an occluder has taken both boxes.
