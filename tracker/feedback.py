@@ -183,11 +183,11 @@ class FeedbackParams:
         "per lost frame.",
     )
     recover_depth_peaks: int = param(
-        3, unit="boxes", lo=1, hi=10, step=1, symbol="", group="lost",
+        2, unit="boxes", lo=1, hi=10, step=1, symbol="", group="lost",
         doc="With recover_depth_search: how many of the densest target-depth boxes (each at least a box "
         "from the others) are tested and searched by CT. More than one: the hand holding the target is "
         "at its depth too and is the densest box while the target is still half hidden. Each costs "
-        "one CT search and one profile per lost frame.",
+        "one CT search and one profile per lost frame; 2 gains as much as 3 or 5 on glove1 (89.8 %).",
     )
     profile_ignore_nearer: bool = param(
         True, group="lost",
