@@ -268,9 +268,9 @@ class RGBDTracker(Tracker):
 
         With ``profile_ignore_nearer`` readings more than ``depth_gate_m`` in front of that surface
         (an occluder still covering part of the box) are left out, so a target coming out from behind
-        an occluder matches its model before the occluder has left the box. None when fewer than
-        ``recover_fill_min`` of the box's readings are near the target depth (none at all by default
-        off): a box that is mostly occluder or background is no evidence of the target."""
+        an occluder matches its model before the occluder has left the box. None when the box has no
+        reading near the target depth or fewer than ``recover_fill_min`` of its readings are: a box
+        that is mostly occluder or background is no evidence of the target."""
         if self._depth_smooth is None:
             return None
         fb = self.params.feedback
