@@ -353,7 +353,7 @@ class RGBDTracker(Tracker):
 
     def _measure(
         self, ct_meas: tuple[float, float], score: float, vdet: VRVDetail, hist: np.ndarray | None,
-        depth_match: bool | None = None,
+        depth_match: bool | None = None, surface_lost: bool = False,
     ) -> tuple[Evidence, float | None]:
         vrv_xy = vdet.position_xy
         s_hist = None
@@ -370,6 +370,7 @@ class RGBDTracker(Tracker):
             depth_ratio=depth_ratio,
             ct_score_ratio=ratio,
             depth_match=depth_match,
+            surface_lost=surface_lost,
         )
         return evidence, ratio
 
@@ -437,10 +438,9 @@ class RGBDTracker(Tracker):
         # The target's depth histogram where CT found it (before the correction moves the box).
         hist = self._hist(depth_m, self._box_at(ct_meas))
         depth_back = self._depth_back_at(depth_m, ct_meas, vrv_xy, dense_xys) if testing else None
-        evidence, ratio = self._measure(ct_meas, score, vdet, hist, None if not lost else depth_back is not None)
-        if surface is False:
-            # Neither tracker is on the target's surface any more: an occluder has taken both boxes.
-            evidence = dataclasses.replace(evidence, surface_lost=True)
+        # surface False: neither tracker is on the target's surface any more, an occluder has taken both boxes.
+        evidence, ratio = self._measure(ct_meas, score, vdet, hist, None if not lost else depth_back is not None,
+                                        surface_lost=surface is False)
         cell = cell_of(evidence, fb)
         row = row_for(cell)
         state, event = next_state(prev_state, row, evidence, fb)
