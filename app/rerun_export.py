@@ -43,7 +43,7 @@ import rerun.blueprint as rrb
 
 from sessions.frames import GTState, Sequence
 from tracker import params as tparams
-from tracker.feedback import FeedbackParams, FeedbackRecord, RowSource
+from tracker.feedback import FeedbackParams, FeedbackRecord, Report, RowSource
 from tracker.types import BoxXYWH, FrameRecord
 
 APP_ID = "ctrack"
@@ -111,6 +111,8 @@ def feedback_text(fb: FeedbackRecord) -> str:
         acts.append("REINIT")
     if fb.ct_reset:
         acts.append("CT re-learnt at VR-V")
+    if fb.report in (Report.LAST_SEEN, Report.TENTATIVE):
+        acts.append(f"box: {fb.report.value}")
     mode = fb.mode.value if fb.mode is fb.prev_mode else f"{fb.prev_mode.value}→{fb.mode.value}"
     return f"row {fb.row_id} ({src}) cell {tuple(fb.cell)} [{mode}, {fb.event.value}]: {', '.join(acts)}"
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
@@ -11,7 +13,7 @@ from app.running import track
 from sessions.evaluate import evaluate
 from sessions.frames import GTState
 from sessions.synthetic import make_scenario
-from tracker.feedback import FeedbackRecord
+from tracker.feedback import FeedbackRecord, Report
 
 N = 30
 
@@ -117,3 +119,10 @@ def test_cli_export_rrd(tmp_path, capsys):
     assert "SR" in capsys.readouterr().err
     assert main(["export-rrd", "synth:note", "--frames", "30", "--out", str(tmp_path / "x.txt")]) == 2
     assert "expected a .rrd" in capsys.readouterr().err
+
+
+def test_feedback_text_says_when_the_box_is_not_the_trackers(rgbd_run):
+    fb = next(r.detail for r in rgbd_run[1].records if isinstance(r.detail, FeedbackRecord))
+    assert "box:" not in feedback_text(fb)
+    assert feedback_text(dataclasses.replace(fb, report=Report.LAST_SEEN)).endswith("box: last_seen")
+    assert feedback_text(dataclasses.replace(fb, report=Report.TENTATIVE)).endswith("box: tentative")

@@ -12,7 +12,7 @@ from sessions.evaluate import iou
 from sessions.frames import GTState
 from sessions.synthetic import make_scenario
 from tracker import registry
-from tracker.feedback import FeedbackRecord, HistReference, Mode
+from tracker.feedback import FeedbackParams, FeedbackRecord, HistReference, Mode, Report
 from tracker.rgbd import RGBDParams, RGBDTracker, target_depth_hist
 from tracker.types import BoxXYWH, run_sequence
 
@@ -59,6 +59,8 @@ def test_registered_with_default_and_paper_presets():
     fb = paper.feedback
     assert not fb.scale_from_depth and not fb.score_failure and not fb.search_at_vrv
     assert fb.hist_reference is HistReference.PREVIOUS and fb.reinit_hold_frames == 10
+    # The paper reports the target absent from the failure on.
+    assert fb.coast_frames == 0 and not fb.report_recovering
     assert spec.default_params().feedback.scale_from_depth
 
 
@@ -101,9 +103,15 @@ def test_records_are_typed_and_serialisable(note_run):
     assert {d.row_id for d in recs} <= set(range(1, 19))
     for prev, cur in zip(recs, recs[1:]):
         assert cur.prev_mode is prev.mode and cur.prev_row_id == prev.row_id
-    # Nothing is reported while lost, a box is reported while tracking.
+    # A box is reported while tracking; while lost only what the record's ``report`` says.
     for r in records[1:]:
-        assert (r.box_xywh is None) == (r.detail.mode is not Mode.TRACKING)
+        d = r.detail
+        assert (r.box_xywh is None) == (d.report is Report.ABSENT)
+        assert (d.report is Report.TARGET) == (d.mode is Mode.TRACKING)
+        if d.report is Report.LAST_SEEN:
+            assert d.mode is Mode.LOST and d.frames_since_failure < FeedbackParams().coast_frames
+        if d.report is Report.TENTATIVE:
+            assert d.mode is Mode.RECOVERING
 
 
 def test_note_classifier_frozen_during_occlusion_and_reacquired(note_run):
@@ -190,6 +198,58 @@ def test_vrv_on_an_occluder_is_reset_while_cts_box_still_holds_the_target(glove1
         return sum(recs[i].box_xywh is None for i in visible)
 
     assert absent_while_visible(records) < absent_while_visible(run(_with_feedback(vrv_surface_check=False)))
+
+
+def _decisions(records) -> list[tuple]:
+    return [(r.detail.mode, r.detail.event, r.detail.row_id, r.detail.classifier_updated) for r in records[1:]]
+
+
+def test_a_target_going_behind_an_occluder_is_reported_at_its_last_box_while_its_depth_is_there(glove1_full):
+    # The boards on glove1 take VR-V while most of the glove is still visible and CT is still on it:
+    # row 14 fires (lost), and for a few frames the glove is still where it was last tracked.
+    _, gt, run = glove1_full
+    records = run()
+    coasting = [r for r in records[1:] if r.detail.report is Report.LAST_SEEN]
+    assert len(coasting) >= 2, "both boards arrive over a still visible glove"
+    last_good = None
+    for r in records[1:]:
+        d = r.detail
+        if d.report is Report.LAST_SEEN:
+            assert d.mode is Mode.LOST and d.frames_since_failure < FeedbackParams().coast_frames
+            assert r.box_xywh.centre == last_good
+            assert gt[r.index].state is GTState.BOX and iou(r.box_xywh, gt[r.index].box_xywh) > 0.5
+        if d.classifier_updated or d.reinitialised:
+            last_good = r.box_xywh.centre
+    without = run(_with_feedback(coast_frames=0))
+    # Only the report changes: every decision is the same, those frames are absent without it.
+    assert _decisions(without) == _decisions(records)
+    assert all(without[r.index].box_xywh is None for r in coasting)
+    assert not any(r.detail.report is Report.LAST_SEEN for r in without[1:])
+    assert _sr(gt, records) > _sr(gt, without)
+
+
+def test_a_target_that_is_back_but_not_yet_confirmed_is_reported_where_the_evidence_is(glove1_full):
+    _, gt, run = glove1_full
+    records = run()
+    tentative = [r for r in records[1:] if r.detail.report is Report.TENTATIVE]
+    assert tentative
+    assert all(r.detail.mode is Mode.RECOVERING and r.box_xywh is not None for r in tentative)
+    assert any(iou(r.box_xywh, gt[r.index].box_xywh) > 0.5 for r in tentative)
+    without = run(_with_feedback(report_recovering=False))
+    assert _decisions(without) == _decisions(records)
+    assert all(without[r.index].box_xywh is None and without[r.index].detail.report is Report.ABSENT for r in tentative)
+
+
+def test_nothing_is_reported_where_the_target_left_the_view():
+    # glove2 leaves the view: its last box fills with background, so the coast ends at once (coast_fill_min).
+    seq = make_scenario("glove2", seed=0)
+    gt = seq.ground_truth
+    data = [(seq.load_colour(i), seq.load_depth(i)) for i in range(len(seq))]
+    records = list(run_sequence(registry.create("rgbd", None, seed=0), data, gt[0].box_xywh))
+    assert not any(r.box_xywh is not None for r in records if gt[r.index].state is GTState.ABSENT)
+    always = _with_feedback(coast_fill_min=0.0)
+    coasted = list(run_sequence(registry.create("rgbd", always, seed=0), data, gt[0].box_xywh))
+    assert any(r.box_xywh is not None for r in coasted if gt[r.index].state is GTState.ABSENT)
 
 
 def test_glove2_reacquired_within_15_frames_of_coming_back_into_view_on_every_seed():

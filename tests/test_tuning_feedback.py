@@ -22,6 +22,7 @@ from tracker.feedback import (
     FeedbackRecord,
     MachineState,
     Mode,
+    Report,
     RowSource,
     actions_for,
     cell_of,
@@ -40,7 +41,9 @@ def _record(**values) -> FeedbackRecord:
     view does not use yet get neutral values (False / None / 0), so this helper survives additions."""
     neutral = {}
     for f in dataclasses.fields(FeedbackRecord):
-        if f.name not in values:
+        if f.name not in values and f.default is not dataclasses.MISSING:
+            neutral[f.name] = f.default
+        elif f.name not in values:
             ann = str(f.type)
             neutral[f.name] = False if ann == "bool" else None if "None" in ann else 0
     return FeedbackRecord(**values, **neutral)
@@ -143,6 +146,9 @@ def test_actions_html_shows_the_frame_actions():
     assert "row</td>" in page and "<b>4 (paper)</b>" in page
     assert "VR-V reset</td><td style=\"font-size:11px\"><b>yes" in page
     assert f"{GAMMA0 * 1.2:.1f} px" in page
+    assert "reported box</td><td style=\"font-size:11px\"><b>the tracker&#x27;s" in page
+    coasting = dataclasses.replace(recs[1].detail, mode=Mode.LOST, report=Report.LAST_SEEN)
+    assert "<b>the last one (target going out of sight)" in fv.actions_html(1, coasting)
     assert "no feedback record" in fv.actions_html(5, None)
 
 

@@ -49,8 +49,9 @@ best candidate looks more like background than target). A full occlusion that VR
 keeps d_D small and never reaches rows 6/9, but it does collapse CT's score.
 ``failure_confirm_frames`` consecutive failure frames are required (1 = the paper).
 
-While LOST or RECOVERING the target is reported absent, the classifier never updates and CT searches a
-wider region. The hold counts frames since the failure, so dropping back from RECOVERING to LOST does
+While LOST or RECOVERING the target is reported absent (beyond the paper: for ``coast_frames`` after
+the failure the last box while the target's depth is still in it, and the tentative box while
+RECOVERING, see :class:`Report`), the classifier never updates and CT searches a wider region. The hold counts frames since the failure, so dropping back from RECOVERING to LOST does
 not restart it. **Recovery test** (one frame's evidence, see :func:`recovery_evidence`): either
 
 * the trackers agree again — d_CD < λ0 with a depth measurement — and the depth tracker's target depth
@@ -156,6 +157,13 @@ class FeedbackParams:
         doc="Consecutive frames passing the recovery test before the trackers are re-initialised. "
         "Larger: fewer false recoveries, later re-acquisition.",
     )
+    report_recovering: bool = param(
+        True, group="lost",
+        doc="Beyond the paper: while RECOVERING (the recovery test passed, not yet confirmed) report the "
+        "box where the evidence is, instead of absent. The trackers are still re-initialised only on "
+        "confirmation, so a false first frame of evidence costs one reported frame, not a re-learnt "
+        "classifier (`glove1`: the frame on which the target is half out from behind the board).",
+    )
     recover_depth_tol: float = param(
         0.2, unit="", lo=0.0, hi=1.0, step=0.01, symbol="", group="lost",
         doc="Agreement recovery also needs |depth/depth_at_loss − 1| below this (the occluder is nearer "
@@ -188,6 +196,20 @@ class FeedbackParams:
         "from the others) are tested and searched by CT. More than one: the hand holding the target is "
         "at its depth too and is the densest box while the target is still half hidden. Each costs "
         "one CT search and one profile per lost frame; 2 gains as much as 3 or 5 on glove1 (89.8 %).",
+    )
+    coast_frames: int = param(
+        5, unit="frames", lo=0, hi=30, step=1, symbol="", group="lost",
+        doc="Beyond the paper: for up to this many frames after a failure keep reporting the last "
+        "well-tracked box while at least coast_fill_min of its readings are still at the target's "
+        "depth: the target is going behind an occluder and part of it is still there (`glove1`: CT "
+        "stays on the 74 %-visible glove while the board takes VR-V). Only the report changes: the "
+        "classifier stays frozen and the search is the lost one. 0 = the paper (absent from the failure on).",
+    )
+    coast_fill_min: float = param(
+        0.15, unit="", lo=0.0, hi=1.0, step=0.01, symbol="", group="lost",
+        doc="With coast_frames: the fraction of the last box's readings within depth_gate_m of the "
+        "target depth below which the target counts as gone and is reported absent (a target leaving "
+        "the view leaves background there: `glove2`). 0.08–0.3 give the same SR on every scenario.",
     )
     profile_ignore_nearer: bool = param(
         True, group="lost",
@@ -519,6 +541,19 @@ class Mode(enum.Enum):
     """Hold served and the recovery test passed at least once; still absent until confirmed."""
 
 
+class Report(enum.Enum):
+    """What the frame's result box is."""
+
+    TARGET = "target"
+    """Tracking: the tracker's box."""
+    LAST_SEEN = "last_seen"
+    """Just lost, the target still partly in its last box (``coast_frames``): that box."""
+    TENTATIVE = "tentative"
+    """Recovering, not yet confirmed (``report_recovering``): the box where the evidence is."""
+    ABSENT = "absent"
+    """Lost: no box."""
+
+
 class Event(enum.Enum):
     NORMAL = "normal"
     """A non-reinitialisation cell fired (or a reinit cell not yet confirmed)."""
@@ -736,6 +771,8 @@ class FeedbackRecord:
     scale: float
     """Box size / the initial box size."""
     frames_since_failure: int
+    report: Report = Report.TARGET
+    """What the frame's result box is (absent, the tracker's, the last-seen or a tentative one)."""
     vrv_rejected_xy: tuple[float, float] | None = None
     """VR-V's own centre when the surface check rejected it (``vrv_surface_check``): ``vrv_xy`` is then
     I_C(n+1), where VR-V was reset before the measures were taken."""

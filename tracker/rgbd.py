@@ -55,6 +55,14 @@ Beyond the paper (each switchable; the ``paper`` preset turns all of them off):
   without the search at the densest box 3 of 5 seeds never re-acquire (SR 51 %), with it all do in
   6–7 frames. On ``glove2`` (out of view) CT's lost search drifts away from where the glove comes
   back (60 frames); the densest target-depth box finds it in 4–5.
+* **What a lost frame reports** (``coast_frames``, ``report_recovering``; :class:`tracker.feedback.Report`
+  in the record): the paper reports nothing from the failure on. An occluder that takes VR-V
+  usually arrives while most of the target is still visible, and CT is still on it: for up to
+  ``coast_frames`` frames the last well-tracked box is reported while ``coast_fill_min`` of its
+  readings are at the target's depth, then absent. While RECOVERING (evidence, not yet confirmed)
+  the box where the evidence is is reported; only confirmation re-initialises the trackers. On
+  ``glove1`` (5 seeds) SR 89.8 → 90.7 %, re-acquisition 5–6 → 4–5 frames; on ``note`` 98.2 → 98.7 %;
+  ``glove2`` and the UvA sequence unchanged.
 * **Recovery by CT score**, **failure confirmation**, a 4-frame hold and the wider/denser lost search are
   parameters of :class:`tracker.feedback.FeedbackParams` with the paper's behaviour as one setting.
 
@@ -95,6 +103,7 @@ from tracker.feedback import (
     FeedbackRecord,
     MachineState,
     Mode,
+    Report,
     actions_for,
     cell_of,
     holding,
@@ -330,6 +339,13 @@ class RGBDTracker(Tracker):
             counts[max(cy - h, 0) : cy + h + 1, max(cx - w, 0) : cx + w + 1] = 0.0
         return peaks
 
+    def _fill(self, depth_m: np.ndarray, box: BoxXYWH) -> float:
+        """The fraction of the box's readings within ``depth_gate_m`` of the target depth (0 without one)."""
+        if self._depth_smooth is None:
+            return 0.0
+        readings = box_readings(depth_m, box)
+        return float(np.count_nonzero(self._at_target_depth(readings))) / readings.size if readings.size else 0.0
+
     def _surface_check(self, depth_m: np.ndarray, ct_meas: tuple[float, float], vdet: VRVDetail) -> bool | None:
         """``vrv_surface_check``: None unless VR-V's target depth is ``depth_gate_m`` or more *in front
         of* the smoothed target depth — VR-V is on an occluder. Then: does CT's box still hold the
@@ -345,11 +361,7 @@ class RGBDTracker(Tracker):
         gate = self.params.feedback.depth_gate_m
         if z_vrv > z - gate:
             return None
-        readings = box_readings(depth_m, self._box_at(ct_meas))
-        if readings.size == 0:
-            return False
-        fill = float(np.count_nonzero(self._at_target_depth(readings))) / readings.size
-        return fill >= self.params.feedback.vrv_surface_fill
+        return self._fill(depth_m, self._box_at(ct_meas)) >= self.params.feedback.vrv_surface_fill
 
     def _measure(
         self, ct_meas: tuple[float, float], score: float, vdet: VRVDetail, hist: np.ndarray | None,
@@ -514,6 +526,7 @@ class RGBDTracker(Tracker):
             elif updated:
                 self._ref_hist = _ema(self._ref_hist, hist, fb.hist_model_rate)
 
+        report, out = self._report(actions, state, depth_m, box, depth_back if depth_back is not None else ct_meas)
         record = FeedbackRecord(
             ct_measured_xy=ct_meas,
             ct_xy=ct_xy,
@@ -545,14 +558,30 @@ class RGBDTracker(Tracker):
             box_wh=(float(box.w), float(box.h)),
             scale=self._scale,
             frames_since_failure=state.frames_since_failure,
+            report=report,
             vrv_rejected_xy=vrv_rejected,
         )
         self._state = state
         self._actions = actions
         self._prev_row = row.row_id
         self._prev_vrv_xy = vrv_next
-        out = self._box_at(box.centre) if actions.report_target else None
         return StepResult(out, score, record)
+
+    def _report(
+        self, actions: Actions, state: MachineState, depth_m: np.ndarray, box: BoxXYWH, evidence_xy: tuple[float, float],
+    ) -> tuple[Report, BoxXYWH | None]:
+        """The frame's result: the tracker's box while tracking; beyond the paper, the last box just
+        after a failure while the target's depth is still in it, and the tentative box while recovering."""
+        fb = self.params.feedback
+        if actions.report_target:
+            return Report.TARGET, self._box_at(box.centre)
+        if state.mode is Mode.LOST and state.frames_since_failure < fb.coast_frames:
+            last = self._box_at(self._last_good_xy)
+            if self._fill(depth_m, last) >= fb.coast_fill_min:
+                return Report.LAST_SEEN, last
+        if state.mode is Mode.RECOVERING and fb.report_recovering:
+            return Report.TENTATIVE, self._box_at(evidence_xy)
+        return Report.ABSENT, None
 
 
 _MIN_SIDE_PX = 5.0  # CT's smallest feature layout (CompressiveTracker.resize)
@@ -575,6 +604,8 @@ _PAPER = RGBDParams(
         ct_reset_frames=0,
         fuse_vrv=False,
         vrv_surface_check=False,
+        report_recovering=False,
+        coast_frames=0,
         hist_reference=HistReference.PREVIOUS,
         reinit_hold_frames=10,
     ),

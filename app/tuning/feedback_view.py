@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from tracker.feedback import ALL_CELLS, POLICY, Cell, FeedbackParams, FeedbackRecord, Mode, RowSource, TableRow
+from tracker.feedback import ALL_CELLS, POLICY, Cell, FeedbackParams, FeedbackRecord, Mode, Report, RowSource, TableRow
 from tracker.types import FrameRecord
 
 # ---------------------------------------------------------------------------------------------------
@@ -253,6 +253,14 @@ def table1_html(current: Cell | None, counts: dict[int, int] | None = None, mode
     return "".join(out)
 
 
+_REPORT_TEXT = {
+    Report.TARGET: "the tracker's",
+    Report.LAST_SEEN: "the last one (target going out of sight)",
+    Report.TENTATIVE: "tentative (recovery not yet confirmed)",
+    Report.ABSENT: "none (absent)",
+}
+
+
 def actions_html(frame: int, record: FeedbackRecord | None) -> str:
     """The actions the feedback took on one frame (γ used, α/β, update, VR-V reset, reinit)."""
     if record is None:
@@ -264,6 +272,7 @@ def actions_html(frame: int, record: FeedbackRecord | None) -> str:
         ("cell (d_CD, d_D, s_hist bands)", str(tuple(record.cell))),
         ("row", f"{record.row_id} ({src})"),
         ("mode", f"{record.prev_mode.value} → {record.mode.value} ({record.event.value})"),
+        ("reported box", _REPORT_TEXT[record.report]),
         ("d_CD / d_D", f"{_fmt(record.d_cd_px)} px / {_fmt(record.d_d_px)} px"),
         ("s_hist", _fmt(record.s_hist)),
         ("γ used → next", f"{record.radius_px:.1f} → {record.next_radius_px:.1f} px"),
