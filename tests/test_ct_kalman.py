@@ -137,6 +137,24 @@ def test_ct_kalman_is_deterministic_per_seed_and_seeds_differ():
     assert len(runs) > 1
 
 
+def test_a_grey_frame_passed_in_is_used_as_the_colour_frames_conversion():
+    from tracker.ct import to_grey
+
+    frames, boxes = moving_target(1, n=8)
+    grey_of = CTParams().grey
+    own, given = CTKalmanTracker(CTKalmanParams(), seed=2), CTKalmanTracker(CTKalmanParams(), seed=2)
+    own.init(frames[0], None, boxes[0])
+    given.init(frames[0], None, boxes[0])
+    own_boxes = []
+    for f in frames[1:]:
+        own_boxes.append(own.step(f, None).box_xywh)
+        assert own_boxes[-1] == given.step(f, None, grey=to_grey(f, grey_of)).box_xywh
+    # The grey frame, not the colour one, is what is searched.
+    blank = CTKalmanTracker(CTKalmanParams(), seed=2)
+    blank.init(frames[0], None, boxes[0])
+    assert [blank.step(f, None, grey=np.zeros(f.shape[:2], np.uint8)).box_xywh for f in frames[1:]] != own_boxes
+
+
 def test_params_validation():
     with pytest.raises(ValueError, match="n_candidates"):
         CTKalmanParams(n_candidates=30000, table_size=20000)

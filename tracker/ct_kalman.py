@@ -169,11 +169,16 @@ class CTKalmanTracker(Tracker):
         self.kalman = CentreKalman(self.params.kalman, box.centre)
         return StepResult(box)
 
-    def step(self, colour_bgr: np.ndarray, depth_m: np.ndarray | None, controls: CTControls | None = None) -> StepResult:
+    def step(
+        self, colour_bgr: np.ndarray, depth_m: np.ndarray | None, controls: CTControls | None = None,
+        grey: np.ndarray | None = None,
+    ) -> StepResult:
+        """One frame. ``grey``: the frame's :func:`to_grey` conversion, if the caller already made it."""
         if self.kalman is None:
             raise RuntimeError("ct-kalman: step() before init()")
         c = controls if controls is not None else CTControls.from_params(self.params)
-        grey = to_grey(colour_bgr, self.params.ct.grey)
+        if grey is None:
+            grey = to_grey(colour_bgr, self.params.ct.grey)
         self._frame_wh = (grey.shape[1], grey.shape[0])
         predicted = self.kalman.predict(c.beta)
         prior_box = self._box_at(*predicted)

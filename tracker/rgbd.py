@@ -402,15 +402,8 @@ class RGBDTracker(Tracker):
         if depth_m is None:
             raise ValueError("rgbd: needs a depth image on every frame (depth_m is None)")
         fb = self.params.feedback
-        grey: np.ndarray | None = None  # converted only when this frame needs it outside ct.step
-
-        def grey_frame() -> np.ndarray:
-            nonlocal grey
-            if grey is None:
-                grey = to_grey(colour_bgr, self.params.ct_kalman.ct.grey)
-            return grey
-
-        cdet = self.ct.step(colour_bgr, depth_m, self._controls(self._actions)).detail
+        grey = to_grey(colour_bgr, self.params.ct_kalman.ct.grey)  # once: CT's search, update and probes share it
+        cdet = self.ct.step(colour_bgr, depth_m, self._controls(self._actions), grey=grey).detail
         vdet: VRVDetail = self.vrv.step(colour_bgr, depth_m).detail
         ct_meas, ct_xy, score = cdet.measured_xy, cdet.corrected_xy, float(cdet.best_score)
         prev_state = self._state
@@ -420,7 +413,7 @@ class RGBDTracker(Tracker):
         if fb.search_at_vrv and vrv_xy is not None and (lost or disagree):
             # The depth tracker as CT's reference (Section 3.2): let CT's own classifier look where
             # VR-V is, and take that position if it scores higher than CT's own search.
-            at_vrv, at_vrv_score = self._search_around(grey_frame(), vrv_xy)
+            at_vrv, at_vrv_score = self._search_around(grey, vrv_xy)
             if at_vrv_score > score:
                 ct_meas, score = at_vrv, at_vrv_score
                 if not lost:
@@ -435,7 +428,7 @@ class RGBDTracker(Tracker):
                 # The frozen classifier also looks where the target's depth is: on `note` VR-V and CT's
                 # wide search follow the occluder while the uncovered target, at the densest
                 # target-depth box, scores 0.9 × its reference there (recovery by score).
-                at_dense, at_dense_score = self._search_around(grey_frame(), dense_xy)
+                at_dense, at_dense_score = self._search_around(grey, dense_xy)
                 if at_dense_score > score:
                     ct_meas, score = at_dense, at_dense_score
         vrv_rejected = None
@@ -471,9 +464,9 @@ class RGBDTracker(Tracker):
             # found the target, or both trackers agree on it), or where the target's depth is back.
             box = self._box_at(depth_back if depth_back is not None else ct_meas)
             self.ct.reset_kalman(box.centre)
-            self.ct.core.relearn(grey_frame(), box)
+            self.ct.core.relearn(grey, box)
             # A relearnt classifier scores on its first-frame scale again: restart the reference as init does.
-            self._ref_score = self._score_at(grey_frame(), box)
+            self._ref_score = self._score_at(grey, box)
             self.vrv.reset(box.centre)
             vrv_reset, vrv_next = True, box.centre
             self._last_good_xy = box.centre
@@ -487,7 +480,7 @@ class RGBDTracker(Tracker):
                 ct_xy = self.ct.fuse_measurement(vdet.position_xy, self.params.ct_kalman.kalman.alpha * fb.fuse_vrv_alpha)
                 box = self._box_at(ct_xy)
             if actions.update_classifier and vrv_rejected is None:
-                self.ct.core.update(grey_frame(), box)
+                self.ct.core.update(grey, box)
                 updated = True
                 self._last_good_xy = box.centre
                 # The recovery reference is a running model of steady frames (s_hist < δ0) only: an
@@ -514,8 +507,8 @@ class RGBDTracker(Tracker):
             if fb.ct_reset_frames and self._ct_far_streak >= fb.ct_reset_frames and vdet.position_xy is not None:
                 box = self._box_at(vdet.position_xy)
                 self.ct.reset_kalman(box.centre)
-                self.ct.core.relearn(grey_frame(), box)
-                self._ref_score = self._score_at(grey_frame(), box)
+                self.ct.core.relearn(grey, box)
+                self._ref_score = self._score_at(grey, box)
                 self._ct_far_streak = 0
                 ct_reset = True
         if state.mode is Mode.TRACKING:
