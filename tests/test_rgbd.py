@@ -240,6 +240,33 @@ def test_a_target_that_is_back_but_not_yet_confirmed_is_reported_where_the_evide
     assert all(without[r.index].box_xywh is None and without[r.index].detail.report is Report.ABSENT for r in tentative)
 
 
+def test_no_probe_around_vrv_while_lost_and_vrv_is_on_a_nearer_surface(glove1_full):
+    # While the board covers the glove VR-V rides the board; CT's frozen classifier would only score it.
+    seq, gt, _ = glove1_full
+    gate = FeedbackParams().depth_gate_m
+
+    def lost_on_nearer(params: RGBDParams | None) -> tuple[int, int]:
+        """(lost frames with VR-V on a nearer surface, how many of them CT probed around VR-V)."""
+        tracker = registry.create("rgbd", params, seed=0)
+        probed: list[tuple[float, float]] = []
+        search = tracker._search_around
+        tracker._search_around = lambda grey, xy: (probed.append(xy), search(grey, xy))[1]
+        tracker.init(seq.load_colour(0), seq.load_depth(0), gt[0].box_xywh)
+        frames = at_vrv = 0
+        for i in range(1, len(seq)):
+            probed.clear()
+            z = tracker._depth_smooth
+            d = tracker.step(seq.load_colour(i), seq.load_depth(i)).detail
+            if d.prev_mode is not Mode.TRACKING and d.target_depth_m is not None and d.target_depth_m <= z - gate:
+                frames += 1
+                at_vrv += d.vrv_xy in probed
+        return frames, at_vrv
+
+    frames, at_vrv = lost_on_nearer(None)
+    assert frames >= 20 and at_vrv == 0
+    assert lost_on_nearer(_with_feedback(vrv_surface_check=False))[1] >= 20
+
+
 def test_nothing_is_reported_where_the_target_left_the_view():
     # glove2 leaves the view: its last box fills with background, so the coast ends at once (coast_fill_min).
     seq = make_scenario("glove2", seed=0)

@@ -283,7 +283,9 @@ class FeedbackParams:
         "fully visible (`glove1`). If not, the occluder has taken both boxes: a failure, whatever the "
         "row (`note`: the board otherwise pulls both trackers along and the classifier learns it). "
         "Only nearer surfaces: VR-V's depth (its box's median) flips to the background on a large box "
-        "with much background while VR-V holds the target (UvA turntable: SR 100 → 78 % both ways).",
+        "with much background while VR-V holds the target (UvA turntable: SR 100 → 78 % both ways). "
+        "While lost, CT does not search around a VR-V on a nearer surface (search_at_vrv): it would "
+        "score the occluder (same SR everywhere, 78 of 237 lost-frame searches saved on `glove1`).",
     )
     vrv_surface_fill: float = param(
         0.5, unit="", lo=0.0, hi=1.0, step=0.05, symbol="", group="fusion",

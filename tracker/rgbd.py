@@ -346,6 +346,11 @@ class RGBDTracker(Tracker):
         readings = box_readings(depth_m, box)
         return float(np.count_nonzero(self._at_target_depth(readings))) / readings.size if readings.size else 0.0
 
+    def _nearer_than_target(self, depth: float | None) -> bool:
+        """``depth`` is ``depth_gate_m`` or more in front of the smoothed target depth (an occluder's)."""
+        z = self._depth_smooth
+        return depth is not None and z is not None and depth <= z - self.params.feedback.depth_gate_m
+
     def _surface_check(self, depth_m: np.ndarray, ct_meas: tuple[float, float], vdet: VRVDetail) -> bool | None:
         """``vrv_surface_check``: None unless VR-V's target depth is ``depth_gate_m`` or more *in front
         of* the smoothed target depth — VR-V is on an occluder. Then: does CT's box still hold the
@@ -355,11 +360,7 @@ class RGBDTracker(Tracker):
         background behind the target (the UvA turntable person, 272×385 px) it flips to the
         background's depth while VR-V is on the target; a test both ways lost the target there on
         frames it held (SR 100 → 78 %)."""
-        z, z_vrv = self._depth_smooth, vdet.target_depth_m
-        if vdet.position_xy is None or z is None or z_vrv is None:
-            return None
-        gate = self.params.feedback.depth_gate_m
-        if z_vrv > z - gate:
+        if vdet.position_xy is None or not self._nearer_than_target(vdet.target_depth_m):
             return None
         return self._fill(depth_m, self._box_at(ct_meas)) >= self.params.feedback.vrv_surface_fill
 
@@ -410,7 +411,11 @@ class RGBDTracker(Tracker):
         vrv_xy = vdet.position_xy
         lost = prev_state.mode is not Mode.TRACKING
         disagree = (d := _dist(ct_meas, vrv_xy)) is not None and d >= fb.search_at_vrv_px
-        if fb.search_at_vrv and vrv_xy is not None and (lost or disagree):
+        # Lost with VR-V on a nearer surface (vrv_surface_check): it follows the occluder, and CT's
+        # classifier around it would score the occluder. Skipping that search changes no result on
+        # any scenario or the UvA sequence and saves a third of the lost-frame probes on glove1.
+        on_occluder = lost and fb.vrv_surface_check and self._nearer_than_target(vdet.target_depth_m)
+        if fb.search_at_vrv and vrv_xy is not None and (lost or disagree) and not on_occluder:
             # The depth tracker as CT's reference (Section 3.2): let CT's own classifier look where
             # VR-V is, and take that position if it scores higher than CT's own search.
             at_vrv, at_vrv_score = self._search_around(grey, vrv_xy)
