@@ -209,3 +209,17 @@ def test_ct_follows_a_slowly_shifting_scene():
         assert recs[-1].detail.n_candidates == len(disk_offsets(25.0))
     # CT's first model is 85 % unit prior, so single seeds wobble by a few px; the typical seed does not.
     assert np.median(errors) <= 4.0, errors
+
+
+def test_training_positions_are_the_in_frame_part_of_the_disk_wherever_the_box_is():
+    from tracker.ct import _inside, disk_offsets
+
+    offsets = disk_offsets(37.5, 8.0)
+    lim = np.array([560, 400])  # a 640×480 frame, 80×80 box: top-lefts 0..560 × 0..400
+    for xy0 in ([300, 200], [0, 0], [20, 390], [559, 5], [37, 37], [523, 363]):
+        xy0 = np.array(xy0)
+        every = xy0 + offsets
+        expected = every[((every >= 0) & (every <= lim)).all(axis=1)]
+        np.testing.assert_array_equal(_inside(xy0, offsets, 37, lim), expected)
+    assert len(_inside(np.array([300, 200]), offsets, 37, lim)) == len(offsets)
+    assert len(_inside(np.array([10, 10]), offsets, 37, lim)) < len(offsets)

@@ -225,6 +225,14 @@ class HaarFeatures:
         return HaarFeatures(rects, weights, self.feature_of, self.n_features)
 
 
+def _inside(xy0: np.ndarray, offsets: np.ndarray, reach: int, lim: np.ndarray) -> np.ndarray:
+    """The positions ``xy0 + offsets`` (|offset| ≤ ``reach`` per axis) with 0 ≤ xy ≤ ``lim``, in order."""
+    xy = xy0 + offsets
+    if (xy0 >= reach).all() and (xy0 + reach <= lim).all():
+        return xy  # the whole square fits: most frames, and the per-row test is most of _train's own time
+    return xy[((xy >= 0) & (xy <= lim)).all(axis=1)]
+
+
 def _region_integral(grey: np.ndarray, xy: np.ndarray, box_w: int, box_h: int) -> tuple[np.ndarray, int, int, int]:
     """Integral image of the smallest region holding every box at top-lefts ``xy`` (flat, stride, x0, y0)."""
     x0, y0 = int(xy[:, 0].min()), int(xy[:, 1].min())
@@ -287,10 +295,8 @@ class CompressiveTracker:
         w, h = self._size
         xy0 = np.array([int(round(box.x)), int(round(box.y))])
         lim = np.array([grey.shape[1] - w, grey.shape[0] - h])
-        pos = xy0 + disk_offsets(p.pos_radius_px)
-        pos = pos[((pos >= 0) & (pos <= lim)).all(axis=1)]
-        ring = xy0 + disk_offsets(p.neg_outer_px, p.neg_inner_px)
-        ring = ring[((ring >= 0) & (ring <= lim)).all(axis=1)]
+        pos = _inside(xy0, disk_offsets(p.pos_radius_px), int(p.pos_radius_px), lim)
+        ring = _inside(xy0, disk_offsets(p.neg_outer_px, p.neg_inner_px), int(p.neg_outer_px), lim)
         # C++: keep probability = neg_max / area of the ring's bounding square clipped to the frame.
         r = int(p.neg_outer_px)
         lo_sq = np.maximum(xy0 - r, 0)
