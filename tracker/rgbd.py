@@ -448,6 +448,8 @@ class RGBDTracker(Tracker):
         # The target's depth histogram where CT found it (before the correction moves the box).
         hist = self._hist(depth_m, self._box_at(ct_meas))
         depth_back = self._depth_back_at(depth_m, ct_meas, vrv_xy, dense_xys) if testing else None
+        # Where a recovery re-initialises, and where a tentative box is reported: the target's depth, or CT's detection.
+        evidence_xy = depth_back if depth_back is not None else ct_meas
         # surface False: neither tracker is on the target's surface any more, an occluder has taken both boxes.
         evidence, ratio = self._measure(ct_meas, score, vdet, hist, None if not lost else depth_back is not None,
                                         surface_lost=surface is False)
@@ -467,7 +469,7 @@ class RGBDTracker(Tracker):
         elif actions.reinitialise:
             # Recovery confirmed: re-initialise both trackers at CT's detection (the frozen classifier
             # found the target, or both trackers agree on it), or where the target's depth is back.
-            box = self._box_at(depth_back if depth_back is not None else ct_meas)
+            box = self._box_at(evidence_xy)
             self.ct.reset_kalman(box.centre)
             self.ct.core.relearn(grey, box)
             # A relearnt classifier scores on its first-frame scale again: restart the reference as init does.
@@ -524,7 +526,7 @@ class RGBDTracker(Tracker):
             elif updated:
                 self._ref_hist = _ema(self._ref_hist, hist, fb.hist_model_rate)
 
-        report, out = self._report(actions, state, depth_m, box, depth_back if depth_back is not None else ct_meas)
+        report, out = self._report(actions, state, depth_m, box, evidence_xy)
         record = FeedbackRecord(
             ct_measured_xy=ct_meas,
             ct_xy=ct_xy,
