@@ -195,7 +195,7 @@ class FeedbackParams:
         doc="With recover_depth_search: how many of the densest target-depth boxes (each at least a box "
         "from the others) are tested and searched by CT. More than one: the hand holding the target is "
         "at its depth too and is the densest box while the target is still half hidden. Each costs "
-        "one CT search and one profile per lost frame; 2 gains as much as 3 or 5 on glove1 (89.8 %).",
+        "one CT search and one profile per lost frame; 2 gains as much as 3 or 5 on glove1.",
     )
     coast_frames: int = param(
         5, unit="frames", lo=0, hi=30, step=1, symbol="", group="lost",
