@@ -107,6 +107,24 @@ def test_scores_are_the_naive_bayes_log_ratio_with_cpp_epsilon(trained):
     assert ct.scores_of(far)[0] == pytest.approx(0.0, abs=1e-9)
 
 
+def test_scores_are_exact_where_epsilon_and_the_likelihood_are_of_one_size(trained):
+    # Feature values from the class mean out to 20 σ: l − log ε runs from about +69 down past −40,
+    # through the band where both terms of log(exp(l) + ε) matter and _scores takes its second path.
+    ct, _, _ = trained
+    z = np.linspace(0.0, 20.0, 801)
+    f = ct.mu_pos[:, None] + z[None, :] * ct.sigma_pos[:, None]
+
+    def log_p(v, mu, s):
+        l = -((v - mu[:, None]) ** 2) / (2 * s[:, None] ** 2 + 1e-30) - np.log(s[:, None] + 1e-30)
+        return l, np.logaddexp(l, np.log(1e-30))
+
+    l_pos, want_pos = log_p(f, ct.mu_pos, ct.sigma_pos)
+    _, want_neg = log_p(f, ct.mu_neg, ct.sigma_neg)
+    band = np.abs(l_pos - np.log(1e-30)) <= 40.0
+    assert band.sum() > 100 and (~band).sum() > 100  # both paths are exercised
+    np.testing.assert_allclose(ct.scores_of(f), (want_pos - want_neg).sum(axis=0), rtol=1e-12, atol=1e-10)
+
+
 def test_update_moves_the_model_by_lambda_and_relearn_restarts_it(trained):
     ct, grey, box = trained
     before = ct.mu_pos.copy()

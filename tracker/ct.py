@@ -133,29 +133,72 @@ def _features(ii, stride, px, py, corner_off, corner_w, ptr):  # pragma: no cove
     return out
 
 
-@numba.njit(cache=True, nogil=True)
-def _log_p_eps(v, mu, inv_two_var, log_sigma, log_eps):  # pragma: no cover - compiled
-    # log(exp(l) + ε) exactly, without a transcendental where one term dominates by > e^40.
-    l = -(v - mu) * (v - mu) * inv_two_var - log_sigma
-    d = l - log_eps
-    if d > 40.0:
-        return l
-    if d < -40.0:
-        return log_eps
-    hi = l if d > 0 else log_eps
-    return hi + math.log1p(math.exp(-abs(d)))
+# log(exp(l) + ε) = max(l, log ε) + log1p(exp(−|l − log ε|)); where |l − log ε| > _SOFT_GAP the
+# second term is below double precision, and that is most (feature, candidate) pairs.
+_SOFT_GAP = 40.0
 
 
 @numba.njit(cache=True, nogil=True)
-def _scores(F, mu1, a1, b1, mu0, a0, b0, log_eps):  # pragma: no cover - compiled
-    """H(v) per candidate of an M×K feature matrix (the module docstring's sum)."""
+def _log_likelihoods(F, mu1, a1, b1, mu0, a0, b0, log_eps, L, near):  # pragma: no cover - compiled
+    """L[c, m, k] = feature m's Gaussian log-likelihood of candidate k for class c (1 = target, 0 =
+    background) without ε; ``near`` marks where ε still changes log(exp(L) + ε). Branch-free, so it vectorises."""
     m_count, k_count = F.shape
+    for m in range(m_count):
+        u1, s1, c1 = mu1[m], a1[m], b1[m]
+        u0, s0, c0 = mu0[m], a0[m], b0[m]
+        for k in range(k_count):
+            v = F[m, k]
+            l1 = -(v - u1) * (v - u1) * s1 - c1
+            l0 = -(v - u0) * (v - u0) * s0 - c0
+            L[0, m, k] = l1
+            L[1, m, k] = l0
+            near[0, m, k] = abs(l1 - log_eps) <= _SOFT_GAP
+            near[1, m, k] = abs(l0 - log_eps) <= _SOFT_GAP
+
+
+@numba.njit(cache=True, nogil=True)
+def _neg_gaps(flat, idx, log_eps):  # pragma: no cover - compiled
+    out = np.empty(idx.shape[0])
+    for i in range(idx.shape[0]):
+        out[i] = -abs(flat[idx[i]] - log_eps)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _add_soft(flat, idx, soft, log_eps):  # pragma: no cover - compiled
+    for i in range(idx.shape[0]):
+        j = idx[i]
+        flat[j] = max(flat[j], log_eps) + soft[i]
+
+
+@numba.njit(cache=True, nogil=True)
+def _sum_ratios(L, log_eps):  # pragma: no cover - compiled
+    # max(L, log ε) is L + ε's term already where _add_soft wrote it (that value is ≥ log ε), and
+    # log(exp(L) + ε) to double precision elsewhere. Summed over m in order, as one loop would.
+    _, m_count, k_count = L.shape
     out = np.zeros(k_count, dtype=np.float64)
     for m in range(m_count):
         for k in range(k_count):
-            v = F[m, k]
-            out[k] += _log_p_eps(v, mu1[m], a1[m], b1[m], log_eps) - _log_p_eps(v, mu0[m], a0[m], b0[m], log_eps)
+            out[k] += max(L[0, m, k], log_eps) - max(L[1, m, k], log_eps)
     return out
+
+
+def _scores(F, mu1, a1, b1, mu0, a0, b0, log_eps):
+    """H(v) per candidate of an M×K feature matrix (the module docstring's sum).
+
+    The transcendental log1p(exp(·)) is needed on about 7 % of the pairs only; numpy's SIMD exp and
+    log1p over just those are ~8× cheaper than one scalar libm call per pair inside the loop, which
+    was 80 % of this function's time.
+    """
+    L = np.empty((2,) + F.shape)
+    near = np.empty((2,) + F.shape, dtype=np.bool_)
+    _log_likelihoods(F, mu1, a1, b1, mu0, a0, b0, log_eps, L, near)
+    flat = L.reshape(-1)
+    idx = np.flatnonzero(near)
+    soft = _neg_gaps(flat, idx, log_eps)
+    np.log1p(np.exp(soft, out=soft), out=soft)
+    _add_soft(flat, idx, soft, log_eps)
+    return _sum_ratios(L, log_eps)
 
 
 def update_gaussian(mu: np.ndarray, sigma: np.ndarray, samples: np.ndarray, lam: float) -> tuple[np.ndarray, np.ndarray]:
