@@ -35,6 +35,7 @@ import numpy as np
 
 from tracker.params import param, validate
 from tracker.registry import TrackerSpec, register
+from tracker.stats import median
 from tracker.types import BoxXYWH, StepResult, Tracker
 
 # ε of the C++ classifier: keeps log() finite and bounds each feature's vote at about ±69.
@@ -430,7 +431,7 @@ class CTFrameDetail:
 
 def score_margin(scores: np.ndarray, best: float) -> float:
     """Best score minus the median candidate score: how far the winner stands out from the search region."""
-    return float(best - np.median(scores))
+    return float(best - median(scores))
 
 
 class CTTracker(Tracker):

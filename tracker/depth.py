@@ -58,6 +58,7 @@ import cv2
 import numpy as np
 
 from tracker.params import param, validate
+from tracker.stats import median
 from tracker.types import BoxXYWH
 
 # 8-bit grey levels: 0 is reserved for "no reading", valid pixels use 1..255 after equalisation.
@@ -285,15 +286,7 @@ def box_slices(box_xywh: BoxXYWH, width: int, height: int) -> tuple[slice, slice
 def median_valid_depth(depth_m: np.ndarray) -> float | None:
     """Median of the readings (> 0) in ``depth_m``, metres; None when there is none."""
     readings = depth_m[depth_m > 0.0]
-    n = readings.size
-    if n == 0:
-        return None
-    # np.partition directly: np.median's generic path costs more than the selection on small boxes.
-    half = n // 2
-    if n % 2:
-        return float(np.partition(readings, half)[half])
-    part = np.partition(readings, (half - 1, half))
-    return float(part[half - 1] + part[half]) / 2.0
+    return median(readings) if readings.size else None
 
 
 def auto_range(

@@ -112,6 +112,7 @@ from tracker.feedback import (
 )
 from tracker.params import param, validate
 from tracker.registry import TrackerSpec, register
+from tracker.stats import median
 from tracker.types import BoxXYWH, StepResult, Tracker
 from tracker.vrv import FeatureSet, VRVDetail, VRVParams, VRVTracker
 
@@ -287,7 +288,7 @@ class RGBDTracker(Tracker):
         near = readings[self._at_target_depth(readings)]
         if near.size == 0 or near.size < fb.recover_fill_min * readings.size:
             return None
-        surface = float(np.median(near))
+        surface = median(near)
         if fb.profile_ignore_nearer:
             readings = readings[readings > np.float32(surface - fb.depth_gate_m)]
         # The surface's depth at the middle of a bin, not on an edge, where noise would split it in two.
