@@ -322,7 +322,8 @@ class CompressiveTracker:
         hi = np.array([grey.shape[1] - w, grey.shape[0] - h])
         if (hi < 0).any():
             raise ValueError(f"CT: box {w}×{h} does not fit in a {grey.shape[1]}×{grey.shape[0]} frame")
-        return np.clip(xy, 0, hi)
+        out = np.maximum(xy, 0)  # np.clip's Python wrapper costs more than the work on ~1000 rows
+        return np.minimum(out, hi, out=out)
 
     def features_at(self, grey: np.ndarray, xy: np.ndarray) -> np.ndarray:
         """M×K feature values of the boxes whose top-left corners are the K×2 int rows of ``xy`` (inside the frame)."""
