@@ -54,3 +54,27 @@ def test_bench_rejects_bad_arguments(capsys):
     assert "unknown tracker" in capsys.readouterr().err
     assert main(["bench", "--runs", "0"]) == 2
     assert "--runs" in capsys.readouterr().err
+
+
+def test_bench_runs_trackers_with_a_params_file_over_their_preset(tmp_path, capsys):
+    params = tmp_path / "narrow.json"
+    params.write_text(json.dumps({"search_radius_px": 10.0}))
+    code = main(["bench", "--trackers", "ct", "--preset", "ct=paper", "--params", f"ct={params}",
+                 "--runs", "1", "--frames", "3", "--json"])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    ran = out["params"]["ct"]
+    assert ran["search_radius_px"] == 10.0  # the file's field
+    assert ran["grey"] == "rgb2gray-on-bgr"  # the paper preset under it
+    assert out["params_files"] == {"ct": str(params)} and out["presets"] == {"ct": "paper"}
+    main(["bench", "--trackers", "ct", "--params", f"ct={params}", "--runs", "1", "--frames", "3"])
+    assert "(default + narrow.json)" in capsys.readouterr().out
+
+
+def test_bench_names_a_bad_params_file_or_a_tracker_it_does_not_run(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"search_radius_px": -5}')
+    assert main(["bench", "--trackers", "ct", "--params", f"ct={bad}", "--runs", "1", "--frames", "3"]) == 2
+    assert "search_radius_px" in capsys.readouterr().err
+    assert main(["bench", "--trackers", "ct", "--params", f"mil={bad}", "--runs", "1", "--frames", "3"]) == 2
+    assert "'mil' is not in --trackers" in capsys.readouterr().err

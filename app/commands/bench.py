@@ -31,7 +31,7 @@ from app.commands.table import _parse_assignments
 from app.running import FrameCache, load_params, open_sequence_arg, track
 from sessions.frames import GroundTruth, Sequence
 from tracker import registry
-from tracker.params import replace_path
+from tracker.params import replace_path, to_dict
 
 SWEEP_RADII = (25.0, 50.0, 100.0)
 SWEEP_FEATURES = (50, 100, 200)
@@ -52,6 +52,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--frames", type=int, default=100, help="frames per run (from the first GT box)")
     p.add_argument("--sweep", action="store_true", help="also sweep search radius and M for ct/ct-kalman")
     p.add_argument("--preset", action="append", default=[], metavar="TRACKER=PRESET")
+    p.add_argument("--params", action="append", default=[], metavar="TRACKER=PARAMS.json",
+                   help="a parameter file overriding the tracker's preset, as in ctrack table/track")
     p.add_argument("--threads", type=int, default=1, help="OpenCV threads (cv2.setNumThreads)")
     p.add_argument("--cpu", type=int, default=None, help="pin this process to one CPU (like taskset -c N)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
@@ -143,6 +145,10 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     for t in trackers:
         registry.get(t)
     presets = _parse_assignments(args.preset, "preset")
+    params_files = _parse_assignments(args.params, "params")
+    for name in [*presets, *params_files]:
+        if name not in trackers:
+            raise ValueError(f"--preset/--params: {name!r} is not in --trackers ({', '.join(trackers)})")
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})
     cv2.setNumThreads(args.threads)
@@ -160,7 +166,9 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     cache.load()
 
     rows: list[SpeedRow] = []
-    base: dict[str, Any] = {t: load_params(t, None, presets.get(t, "default")) for t in trackers}
+    base: dict[str, Any] = {
+        t: load_params(t, Path(params_files[t]) if t in params_files else None, presets.get(t, "default")) for t in trackers
+    }
     for t in trackers:
         excl, cpu = _time_runs(seq, cache, t, base[t], args.runs)
         incl = _time_with_decoding(seq, start, stop, t, base[t], args.runs)
@@ -188,6 +196,10 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         "runs": args.runs,
         "cv2_threads": args.threads,
         "cpus": sorted(os.sched_getaffinity(0)),
+        # What each tracker's base row ran with: its preset, then the parameter file over it if given.
+        "presets": {t: presets.get(t, "default") for t in trackers},
+        "params_files": {t: params_files[t] for t in trackers if t in params_files},
+        "params": {t: to_dict(base[t]) for t in trackers},
         "rows": [asdict(r) for r in rows],
     }
 
@@ -202,10 +214,12 @@ def render(result: dict[str, Any]) -> str:
     ]
     mil_cpu = next((r["cpu_fps_excl"] for r in result["rows"] if r["tracker"] == "mil" and not r["setting"]), None)
     for r in result["rows"]:
+        t = r["tracker"]
+        base = f"({result['presets'][t]}" + (f" + {Path(result['params_files'][t]).name})" if t in result["params_files"] else ")")
         incl = "" if r["fps_incl"] is None else f"{r['fps_incl']:.1f}"
         ratio = "" if r["ratio_to_mil"] is None else f"{r['ratio_to_mil']:.1f}"
         cpu_ratio = "" if not mil_cpu else f"{r['cpu_fps_excl'] / mil_cpu:.1f}"
-        lines.append(f"{r['tracker']:<10} {r['setting'] or '(preset)':<28} {r['fps_excl']:>16.1f} {incl:>13} {ratio:>7} "
+        lines.append(f"{r['tracker']:<10} {r['setting'] or base:<28} {r['fps_excl']:>16.1f} {incl:>13} {ratio:>7} "
                      f"{r['cpu_fps_excl']:>13.1f} {cpu_ratio:>7}")
     if not any(r["tracker"] == "mil" for r in result["rows"]):
         lines.append("(no mil in --trackers: no ratios)")
