@@ -116,3 +116,12 @@ def test_server_start_marks_runs_of_a_dead_process_failed(store, tmp_path):
         assert info.status is RunStatus.FAILED and "ended without finishing" in info.error
     finally:
         server.stop()
+
+
+def test_propagate_defaults_to_the_rgbd_tracker_on_depth_and_never_to_one_needing_missing_depth():
+    from app.web.panels import default_propagator
+
+    names = ["ct", "ct-kalman", "mil", "vrv", "rgbd"]
+    assert default_propagator(names, has_depth=True) == "rgbd"
+    assert default_propagator(names, has_depth=False) == "ct"
+    assert default_propagator(["vrv", "mil"], has_depth=False) == "mil"  # vrv needs depth

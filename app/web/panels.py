@@ -413,6 +413,17 @@ def undo_text(state: UndoState) -> str:
     return "  \n".join(parts)
 
 
+def default_propagator(names: list[str], has_depth: bool) -> str:
+    """The tracker "Propagate" starts with: the paper's RGB-D tracker where there is depth (on the
+    synthetic Kinect scenarios it holds the target through occlusions where CT loses it, and it
+    proposes "absent" while the target is hidden), else CT; never one that needs depth the sequence lacks."""
+    usable = [n for n in names if has_depth or not registry.get(n).uses_depth]
+    for preferred in ("rgbd", "ct") if has_depth else ("ct",):
+        if preferred in usable:
+            return preferred
+    return usable[0] if usable else names[0]
+
+
 class PropagatePanel(Panel):
     """Run a registered tracker from this frame's box, show proposals, accept up to frame k."""
 
@@ -422,10 +433,10 @@ class PropagatePanel(Panel):
         self.result: prop.Propagation | None = None
         self._cancel = threading.Event()
         self._thread: threading.Thread | None = None
-        names = [n for n in registry.names()]
-        default = "ct" if "ct" in names else names[0]
+        self._names = list(registry.names())
+        self._default = default_propagator(self._names, self._has_depth())
         with gui.add_folder("Propagate"):
-            self.tracker = gui.add_dropdown("Tracker", tuple(names), initial_value=default)
+            self.tracker = gui.add_dropdown("Tracker", tuple(self._names), initial_value=self._default)
             self.direction = gui.add_dropdown("Direction", ("forward", "backward"), initial_value="forward")
             self.count = gui.add_number("Frames", initial_value=30, min=1, max=10000, step=1)
             self.run = gui.add_button("Propagate (P)")
@@ -538,9 +549,19 @@ class PropagatePanel(Panel):
             lo, hi = sorted((r.start, r.last_index))
             self.info.content = f"**{len(r.proposals)}** proposals by `{r.tracker}`, frames {lo}–{hi} (magenta)."
 
+    def _has_depth(self) -> bool:
+        seq = self.view.ctx.sequence
+        return seq is not None and seq.has_depth
+
     def on_session(self) -> None:
         self.result = None
         self.upto.max = max(self.view.ctx.n_frames - 1, 0)
+        # Follow the new sequence's default unless the annotator picked another tracker that still runs on it.
+        default = default_propagator(self._names, self._has_depth())
+        chosen = str(self.tracker.value)
+        if chosen == self._default or (registry.get(chosen).uses_depth and not self._has_depth()):
+            self.tracker.value = default
+        self._default = default
         self._show()
 
     def close(self) -> None:

@@ -98,7 +98,7 @@ def test_propagate_with_tracker_and_accept_up_to_k(tab: Tab, server, artifacts: 
     tab.blur()
     tab.fill_number("Frames", 20)
     tab.click_button("Propagate (P)")
-    tab.page.get_by_text(re.compile(r"ct: 20 proposals")).first.wait_for(timeout=60000)
+    tab.page.get_by_text(re.compile(r"rgbd: 20 proposals")).first.wait_for(timeout=60000)
     tab.press("ArrowRight")
     tab.wait_frame(21)
     tab.shot(artifacts, "04-proposals")
@@ -181,7 +181,7 @@ def test_propagate_backward_and_accept(tab: Tab, server, artifacts: Path) -> Non
     tab.page.get_by_role("option", name="backward").click()
     tab.fill_number("Frames", 10)
     tab.click_button("Propagate (P)")
-    tab.page.get_by_text(re.compile(r"ct: 10 proposals")).first.wait_for(timeout=60000)
+    tab.page.get_by_text(re.compile(r"rgbd: 10 proposals")).first.wait_for(timeout=60000)
     wait_for(lambda: "frames 110–120" in tab.page.locator("p", has_text="proposals").first.inner_text(),
              "proposals listed for frames 110–120")
     tab.press("ArrowLeft")
@@ -197,8 +197,8 @@ def test_propagate_backward_and_accept(tab: Tab, server, artifacts: Path) -> Non
         last = s.history(SESSION, limit=1, with_changes=False)[0]
     assert all(ann[i].origin is Origin.PROPOSED_ACCEPTED and ann[i].keyframe for i in range(114, 120))
     assert ann[113].origin is Origin.IMPORTED and ann[120].origin is Origin.IMPORTED  # k and the start are bounds
-    assert last.n_frames == 6 and last.description == "accept ct frames 114-119"
-    tab.page.get_by_text(re.compile(r"Undo: accept ct frames 114-119 by tab-\d+")).first.wait_for(timeout=10000)
+    assert last.n_frames == 6 and last.description == "accept rgbd frames 114-119"
+    tab.page.get_by_text(re.compile(r"Undo: accept rgbd frames 114-119 by tab-\d+")).first.wait_for(timeout=10000)
     # Undo is one step: the six frames go back to their imported boxes together.
     tab.click_button("Undo")
     wait_for(lambda: all(stored(server.home, i).origin is Origin.IMPORTED for i in range(114, 120)), "undo of the accept")
