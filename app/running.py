@@ -7,11 +7,13 @@ synthetic scenario written as ``synth:NAME`` or ``synth:NAME:SEED`` (rendered in
 from __future__ import annotations
 
 import json
+import os
 import sys
+from collections import abc
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -65,34 +67,85 @@ def parse_box(text: str) -> BoxXYWH:
     return BoxXYWH(*values).validate("--init")
 
 
+Frame = tuple[np.ndarray, np.ndarray | None]
+
+
+def default_cache_bytes() -> int:
+    """What a FrameCache keeps decoded unless told otherwise: ``CTRACK_FRAME_CACHE_MB`` (default 2048).
+
+    A 640×480 RGB-D frame is ~2.1 MB, so 300–600 frame sequences fit whole, while a long Kinect
+    recording (1800 frames a minute) cannot take the server's memory."""
+    raw = os.environ.get("CTRACK_FRAME_CACHE_MB", "2048")
+    try:
+        mb = float(raw)
+    except ValueError:
+        raise ValueError(f"CTRACK_FRAME_CACHE_MB: expected a number of megabytes, got {raw!r}") from None
+    if not mb >= 0:
+        raise ValueError(f"CTRACK_FRAME_CACHE_MB: expected >= 0 megabytes, got {raw!r}")
+    return int(mb * 2**20)
+
+
+class DecodedFrames(abc.Sequence):
+    """Frames ``start``..``stop`` of a sequence by position (0 = ``start``): the first ``len(kept)``
+    held decoded, the rest decoded each time they are asked for. Slices are views, iterated lazily."""
+
+    def __init__(self, seq: Sequence, start: int, kept: list[Frame], positions: range) -> None:
+        self.seq, self.start, self.kept, self._positions = seq, start, kept, positions
+
+    def __len__(self) -> int:
+        return len(self._positions)
+
+    def __getitem__(self, item: Any) -> Any:
+        if isinstance(item, slice):
+            return DecodedFrames(self.seq, self.start, self.kept, self._positions[item])
+        pos = self._positions[item]  # IndexError and negative indices as for a list
+        if pos < len(self.kept):
+            return self.kept[pos]
+        return self.seq.load_colour(self.start + pos), self.seq.load_depth(self.start + pos)
+
+
 class FrameCache:
     """Decoded (colour, depth) pairs of a sequence, decoded once and reused by many runs.
 
     ``table`` runs several trackers × seeds over the same frames; decoding each time would dominate.
+    At most ``max_bytes`` of frames are kept (None: all of them); frames past the budget are decoded
+    again whenever a run reaches them, so a long recording costs decoding time, not memory.
     """
 
-    def __init__(self, seq: Sequence, start: int = 0, stop: int | None = None) -> None:
+    def __init__(self, seq: Sequence, start: int = 0, stop: int | None = None,
+                 max_bytes: int | None | Literal["default"] = "default") -> None:
+        if max_bytes == "default":
+            max_bytes = default_cache_bytes()
+        elif max_bytes is not None and max_bytes < 0:
+            raise ValueError(f"frame cache budget: expected >= 0 bytes, got {max_bytes}")
         self.seq = seq
         self.start = start
         self.stop = len(seq) if stop is None else stop
-        self._frames: list[tuple[np.ndarray, np.ndarray | None]] | None = None
+        self.max_bytes = max_bytes
+        self._frames: DecodedFrames | None = None
 
-    def load(
-        self, progress: bool = False, should_stop: Callable[[], bool] | None = None,
-    ) -> list[tuple[np.ndarray, np.ndarray | None]]:
-        """The decoded frames (decoded on the first call). ``should_stop`` is asked between frames;
-        when it says so, :class:`LoadCancelled` is raised and nothing is cached."""
+    def load(self, progress: bool = False, should_stop: Callable[[], bool] | None = None) -> DecodedFrames:
+        """The frames (decoded up to the budget on the first call). ``should_stop`` is asked between
+        frames; when it says so, :class:`LoadCancelled` is raised and nothing is cached."""
         if self._frames is None:
             indices = range(self.start, self.stop)
             it: Any = indices
             if progress:
                 it = _progress(indices, desc=f"decode {self.seq.name}")
-            frames = []
+            kept: list[Frame] = []
+            used = 0
             for i in it:
                 if should_stop is not None and should_stop():
                     raise LoadCancelled(f"decoding {self.seq.name} stopped at frame {i}")
-                frames.append((self.seq.load_colour(i), self.seq.load_depth(i)))
-            self._frames = frames
+                frame = (self.seq.load_colour(i), self.seq.load_depth(i))
+                used += frame[0].nbytes + (frame[1].nbytes if frame[1] is not None else 0)
+                if self.max_bytes is not None and used > self.max_bytes:
+                    print(f"{self.seq.name}: keeping frames {self.start}–{i - 1} decoded (the {self.max_bytes >> 20} MB "
+                          f"budget, CTRACK_FRAME_CACHE_MB); later frames are decoded when a run reaches them",
+                          file=sys.stderr)
+                    break
+                kept.append(frame)
+            self._frames = DecodedFrames(self.seq, self.start, kept, range(self.stop - self.start))
         return self._frames
 
 
@@ -129,7 +182,7 @@ def track(
     seed: int = 0,
     init_box: BoxXYWH | None = None,
     start: int | None = None,
-    frames: list[tuple[np.ndarray, np.ndarray | None]] | FrameCache | None = None,
+    frames: abc.Sequence[Frame] | FrameCache | None = None,
     progress: bool = False,
 ) -> TrackOutcome:
     """Run ``tracker_name`` over ``seq`` from its first GT box (or ``init_box`` at ``start``, default 0).

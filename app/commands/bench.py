@@ -162,7 +162,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         seq = SpeedProbe(args.frames)
     start, _ = seq.first_box()
     stop = min(len(seq), start + args.frames)
-    cache = FrameCache(seq, start=start, stop=stop)
+    cache = FrameCache(seq, start=start, stop=stop, max_bytes=None)  # every frame decoded first: timing excludes decoding
     cache.load()
 
     rows: list[SpeedRow] = []
