@@ -158,6 +158,18 @@ def test_propagate_backward_with_static_and_accept_up_to_k(gt, seq_dir):
     assert set(gt.all()) == {10}
 
 
+def test_accepting_an_absent_proposal_stores_the_frame_as_absent(gt):
+    # rgbd proposes "absent" (box None) while the target is hidden; accepting keeps that, not a stale box.
+    res = propagation.Propagation("rgbd", 4, 1, (
+        propagation.Proposal(5, BoxXYWH(30, 20, 16, 20), 1.0),
+        propagation.Proposal(6, None, None),
+    ), False)
+    gt.accept(propagation.accepted(res, 6), "rgbd", "a")
+    ann = gt.all()
+    assert ann[5].box == BoxXYWH(30, 20, 16, 20)
+    assert ann[6].box is None and ann[6].origin is Origin.PROPOSED_ACCEPTED
+
+
 def test_propagate_ct_follows_moving_target_and_cancel_stops(seq_dir):
     load = _loader(seq_dir)
     res = propagation.propagate("ct", load, N, 0, BoxXYWH(10, 20, 16, 20), n=8, seed=1)

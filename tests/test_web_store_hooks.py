@@ -125,3 +125,20 @@ def test_propagate_defaults_to_the_rgbd_tracker_on_depth_and_never_to_one_needin
     assert default_propagator(names, has_depth=True) == "rgbd"
     assert default_propagator(names, has_depth=False) == "ct"
     assert default_propagator(["vrv", "mil"], has_depth=False) == "mil"  # vrv needs depth
+
+
+def test_the_propagate_summary_counts_absent_proposals_and_names_the_current_one():
+    from app.web import propagation as prop
+    from app.web.panels import proposals_text
+    from tracker.types import BoxXYWH
+
+    box = BoxXYWH(1, 2, 10, 10)
+    res = prop.Propagation("rgbd", 10, 1, (prop.Proposal(11, box, 1.0), prop.Proposal(12, None, None),
+                                           prop.Proposal(13, None, None), prop.Proposal(14, box, 1.0)), False)
+    assert proposals_text(None, 0) == "No proposals."
+    text = proposals_text(res, 11)
+    assert "**4** proposals by `rgbd`, frames 10–14" in text and "2 of them **absent** (frames 12–13)" in text
+    assert "proposed absent" not in text
+    assert "Frame 12: proposed absent." in proposals_text(res, 12)
+    only_boxes = prop.Propagation("ct", 10, 1, (prop.Proposal(11, box, 1.0),), False)
+    assert "absent" not in proposals_text(only_boxes, 11)

@@ -424,6 +424,22 @@ def default_propagator(names: list[str], has_depth: bool) -> str:
     return usable[0] if usable else names[0]
 
 
+def proposals_text(result: prop.Propagation | None, index: int) -> str:
+    """The Propagate panel's summary. Absent proposals (the tracker lost the target, e.g. rgbd while
+    it is hidden) draw no box, so they are counted here, and named when the cursor is on one."""
+    if result is None:
+        return "No proposals."
+    lo, hi = sorted((result.start, result.last_index))
+    text = f"**{len(result.proposals)}** proposals by `{result.tracker}`, frames {lo}–{hi} (magenta)."
+    absent = [p.index for p in result.proposals if p.box is None]
+    if absent:
+        text += f" {len(absent)} of them **absent** (frames {min(absent)}–{max(absent)}): accepting marks those frames absent."
+        here = result.at(index)
+        if here is not None and here.box is None:
+            text += f" Frame {index}: proposed absent."
+    return text
+
+
 class PropagatePanel(Panel):
     """Run a registered tracker from this frame's box, show proposals, accept up to frame k."""
 
@@ -542,12 +558,13 @@ class PropagatePanel(Panel):
         self.view.request_redraw()
 
     def _show(self) -> None:
-        r = self.result
-        if r is None:
-            self.info.content = "No proposals."
-        else:
-            lo, hi = sorted((r.start, r.last_index))
-            self.info.content = f"**{len(r.proposals)}** proposals by `{r.tracker}`, frames {lo}–{hi} (magenta)."
+        text = proposals_text(self.result, self.view.index)
+        if text != self.info.content:  # on_frame calls this on every step: send only a change
+            self.info.content = text
+
+    def on_frame(self) -> None:
+        if self.result is not None:
+            self._show()
 
     def _has_depth(self) -> bool:
         seq = self.view.ctx.sequence
