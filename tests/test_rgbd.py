@@ -369,3 +369,19 @@ def test_densest_target_depth_boxes_are_separate_surfaces_densest_first():
     assert 20 <= tx <= 50 and 20 <= ty <= 50
     one, _, _ = _scene_tracker(recover_depth_peaks=1)
     assert len(one._densest_at_target_depth(scene)) == 1
+
+
+def test_box_readings_of_a_large_box_are_a_bounded_regular_sample():
+    from tracker.rgbd import box_readings
+
+    rng = np.random.default_rng(0)
+    depth = rng.uniform(1.0, 2.0, (480, 640)).astype(np.float32)
+    depth[:, :100] = 0.0  # no reading: never counted, sampled or not
+    box = BoxXYWH(50, 40, 400, 300)
+    full = box_readings(depth, box)
+    capped = box_readings(depth, box, max_readings=10000)
+    assert full.size == 350 * 300 and 0 < capped.size <= 10000 and (capped > 0).all()
+    np.testing.assert_allclose(target_depth_hist(depth, box, 1.0, 10, 0.1, 10000),
+                               target_depth_hist(depth, box, 1.0, 10, 0.1), atol=0.01)
+    small = BoxXYWH(50, 40, 80, 100)  # under the bound: every reading, exactly
+    np.testing.assert_array_equal(box_readings(depth, small, max_readings=10000), box_readings(depth, small))

@@ -399,3 +399,13 @@ def test_long_gap_keeps_the_box_centre_in_the_image():
         assert res.detail.no_measurement
         assert 0.0 <= cx <= depth.shape[1] - 1 and 0.0 <= cy <= depth.shape[0] - 1
     assert cx == depth.shape[1] - 1  # it ran into the right border and stopped there
+
+
+def test_a_bounded_re_ranking_reads_a_sparse_grid_and_still_follows_the_target():
+    # max_rank_px far below this box's ring area forces a coarser ranking grid than rank_stride_px.
+    scene = make_scene(n=30, velocity=(2.5, 1.5), box0=(20.0, 30.0, 30.0, 36.0))
+    sparse = track(scene, VRVParams(max_rank_px=300))
+    err = centre_errors(sparse, scene.gt)
+    assert err.max() < 4.0, err.round(1)
+    dense = VRVTracker(VRVParams(max_rank_px=0)).init(*scene.frames[0], scene.gt[0]).detail
+    assert sparse[0].detail.features[0] == dense.features[0]  # the same best feature from a 16× sparser grid

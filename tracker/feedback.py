@@ -316,6 +316,13 @@ class FeedbackParams:
         "target depth). Wider than the sensor noise so noise does not move mass between bins; narrower "
         "than the target-occluder gap.",
     )
+    max_box_readings: int = param(
+        40000, unit="px", lo=0, hi=10_000_000, step=1000, symbol="", group="hist",
+        doc="Most depth pixels a box's histogram, recovery profile and fill read: a larger box is read "
+        "on a regular grid of every k-th row and column (k = ceil(sqrt(area / this))). 0: every pixel. "
+        "The synthetic targets stay under it (exact); on the real UvA person (272×385 px) it reads a "
+        "quarter of the pixels.",
+    )
     hist_margin_m: float = param(
         1.5, unit="m", lo=0.1, hi=10.0, step=0.05, symbol="", group="hist",
         doc="Half-width of the histogram range around the smoothed target depth; readings outside "

@@ -155,7 +155,9 @@ def _ema(old: T | None, new: T, rate: float) -> T:
     return new if old is None else (1.0 - rate) * old + rate * new
 
 
-def target_depth_hist(depth_m: np.ndarray, box: BoxXYWH, lo_m: float, n_bins: int, bin_m: float) -> np.ndarray | None:
+def target_depth_hist(
+    depth_m: np.ndarray, box: BoxXYWH, lo_m: float, n_bins: int, bin_m: float, max_readings: int = 0,
+) -> np.ndarray | None:
     """Normalised float32 histogram of the depth readings in ``box`` on the grid lo_m + k·bin_m.
 
     Raw metres rather than VR-V's ``depth_hist``: when this was written that histogram was on the
@@ -164,13 +166,17 @@ def target_depth_hist(depth_m: np.ndarray, box: BoxXYWH, lo_m: float, n_bins: in
     0.4–0.9; on a metric grid they stay below 0.05 while an occluder's arrival gives 0.3–0.7
     (measured on ``note``). Readings off the grid go to its end bins. None when the box has no reading.
     """
-    return _hist_of(box_readings(depth_m, box), lo_m, n_bins, bin_m)
+    return _hist_of(box_readings(depth_m, box, max_readings), lo_m, n_bins, bin_m)
 
 
-def box_readings(depth_m: np.ndarray, box: BoxXYWH) -> np.ndarray:
-    """The valid depth readings (m, > 0) inside ``box``, flattened."""
+def box_readings(depth_m: np.ndarray, box: BoxXYWH, max_readings: int = 0) -> np.ndarray:
+    """The valid depth readings (m, > 0) inside ``box``, flattened; with ``max_readings`` > 0 a box
+    of more pixels is read on the grid of every k-th row and column that keeps it under that."""
     rows, cols = box_slices(box, depth_m.shape[1], depth_m.shape[0])
     sub = depth_m[rows, cols]
+    if max_readings and sub.size > max_readings:
+        k = math.ceil(math.sqrt(sub.size / max_readings))
+        sub = sub[k // 2 :: k, k // 2 :: k]  # grid centred in its cells, not pinned to the box's top-left edge
     return sub[sub > 0.0]
 
 
@@ -265,8 +271,9 @@ class RGBDTracker(Tracker):
         # The grid is centred on the smoothed target depth, so a target moving in depth keeps its
         # histogram (a fixed grid would see every approach as an occlusion and freeze the model).
         centre = self._depth_smooth if self._depth_smooth is not None else 0.0
-        lo = centre - self.params.feedback.hist_margin_m
-        return target_depth_hist(depth_m, box, lo, self._n_bins, self.params.feedback.hist_bin_m)
+        fb = self.params.feedback
+        lo = centre - fb.hist_margin_m
+        return target_depth_hist(depth_m, box, lo, self._n_bins, fb.hist_bin_m, fb.max_box_readings)
 
     def _at_target_depth(self, depth_m: np.ndarray) -> np.ndarray:
         """Mask of the readings within ``depth_gate_m`` of the smoothed target depth (set)."""
@@ -288,7 +295,7 @@ class RGBDTracker(Tracker):
         if self._depth_smooth is None:
             return None
         fb = self.params.feedback
-        readings = box_readings(depth_m, box)
+        readings = box_readings(depth_m, box, self.params.feedback.max_box_readings)
         near = readings[self._at_target_depth(readings)]
         if near.size == 0 or near.size < fb.recover_fill_min * readings.size:
             return None
@@ -348,7 +355,7 @@ class RGBDTracker(Tracker):
         """The fraction of the box's readings within ``depth_gate_m`` of the target depth (0 without one)."""
         if self._depth_smooth is None:
             return 0.0
-        readings = box_readings(depth_m, box)
+        readings = box_readings(depth_m, box, self.params.feedback.max_box_readings)
         return float(np.count_nonzero(self._at_target_depth(readings))) / readings.size if readings.size else 0.0
 
     def _nearer_than_target(self, depth: float | None) -> bool:
@@ -596,7 +603,7 @@ _PAPER = RGBDParams(
         ct=CTParams(search_radius_px=50.0, n_features=50, learning_rate=0.85, grey=GreyConversion.RGB2GRAY_ON_BGR),
     ),
     # VR-V on the depth image alone, as in the paper (the RGB-D candidate set is an addition).
-    vrv=VRVParams(features=FeatureSet.DEPTH),
+    vrv=VRVParams(features=FeatureSet.DEPTH, max_rank_px=0),
     feedback=FeedbackParams(
         scale_from_depth=False,
         failure_confirm_frames=1,
@@ -611,6 +618,7 @@ _PAPER = RGBDParams(
         vrv_surface_check=False,
         report_recovering=False,
         coast_frames=0,
+        max_box_readings=0,  # every pixel of the box, as the paper's histogram
         hist_reference=HistReference.PREVIOUS,
         reinit_hold_frames=10,
     ),

@@ -242,6 +242,11 @@ class VRVParams:
         doc="Pixel stride of the ranking histograms and the target-depth median (2 = every other row and "
         "column, a quarter of the pixels). Larger: cheaper re-ranking, noisier histograms on small boxes.",
     )
+    max_rank_px: int = param(
+        10000, lo=0, hi=1_000_000, step=1000, unit="px", group="vrv",
+        doc="Most pixels (object box and ring) a re-ranking reads: a larger box is sampled more sparsely "
+        "than rank_stride_px so its cost stays bounded. 0: no bound. The synthetic targets stay under it.",
+    )
     max_region_px: int = param(
         40000, lo=1000, hi=400000, step=1000, unit="px", group="vrv",
         doc="Largest number of pixels the search region is processed at: a bigger region (a big box) is "
@@ -633,6 +638,9 @@ class VRVTracker(Tracker):
         inner = np.zeros((o_rows.stop - o_rows.start, o_cols.stop - o_cols.start), bool)
         inner[i_rows.start - o_rows.start : i_rows.stop - o_rows.start, i_cols.start - o_cols.start : i_cols.stop - o_cols.start] = True
         step = max(1, round(p.rank_stride_px / region.stride))  # rank_stride_px is in frame pixels
+        if p.max_rank_px:
+            area = (o_rows.stop - o_rows.start) * (o_cols.stop - o_cols.start)
+            step = max(step, math.ceil(math.sqrt(area / p.max_rank_px)))
         sub = (slice(o_rows.start, o_rows.stop, step), slice(o_cols.start, o_cols.stop, step))
         grey = np.ascontiguousarray(region.grey[sub])
         valid = region.mask[sub].ravel() > 0
