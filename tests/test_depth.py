@@ -153,3 +153,12 @@ def test_finer_levels_undo_posterisation_of_a_shallow_target():
     assert np.all(np.diff(fine[valid][order].astype(int)) <= 0) and fine[valid].min() >= 1
     with pytest.raises(ValueError, match="levels"):
         enhance_depth(depth, 0.5, 2.5, levels=1)
+
+
+def test_grid_step_reads_at_most_the_bound():
+    from tracker.depth import grid_step
+
+    assert grid_step(0, 100) == grid_step(100, 100) == grid_step(10**6, 0) == 1
+    for n_px, max_px in [(101, 100), (40001, 10000), (104720, 40000), (307200, 40000)]:
+        k = grid_step(n_px, max_px)
+        assert k > 1 and n_px / k**2 <= max_px < n_px / (k - 1) ** 2

@@ -268,6 +268,14 @@ def enhance_depth(
     return grey, mask > 0
 
 
+def grid_step(n_px: int, max_px: int) -> int:
+    """The step k of the regular grid (every k-th row and column) that reads at most ``max_px`` of an
+    ``n_px`` region; 1 when it fits or ``max_px`` is 0 (no bound)."""
+    if not max_px or n_px <= max_px:
+        return 1
+    return math.ceil(math.sqrt(n_px / max_px))
+
+
 def box_slices(box_xywh: BoxXYWH, width: int, height: int) -> tuple[slice, slice]:
     """Row and column slices of the pixels a box covers, clipped to a width×height image.
 

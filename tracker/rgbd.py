@@ -92,7 +92,7 @@ import cv2
 import numpy as np
 
 from tracker.ct import CTParams, GreyConversion, to_grey
-from tracker.depth import box_slices
+from tracker.depth import box_slices, grid_step
 from tracker.ct_kalman import CTControls, CTKalmanParams, CTKalmanTracker
 from tracker.feedback import (
     Actions,
@@ -174,8 +174,8 @@ def box_readings(depth_m: np.ndarray, box: BoxXYWH, max_readings: int = 0) -> np
     of more pixels is read on the grid of every k-th row and column that keeps it under that."""
     rows, cols = box_slices(box, depth_m.shape[1], depth_m.shape[0])
     sub = depth_m[rows, cols]
-    if max_readings and sub.size > max_readings:
-        k = math.ceil(math.sqrt(sub.size / max_readings))
+    k = grid_step(sub.size, max_readings)
+    if k > 1:
         sub = sub[k // 2 :: k, k // 2 :: k]  # grid centred in its cells, not pinned to the box's top-left edge
     return sub[sub > 0.0]
 

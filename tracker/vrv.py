@@ -87,7 +87,6 @@ from __future__ import annotations
 
 import enum
 import itertools
-import math
 import statistics
 from dataclasses import dataclass
 
@@ -103,6 +102,7 @@ from tracker.depth import (
     enhance_masked,
     equalise_masked,
     fine_levels_masked,
+    grid_step,
     lut_masked,
     median_valid_depth,
     quantise_masked,
@@ -616,7 +616,7 @@ class VRVTracker(Tracker):
         """The search region (box × search_factor) around ``centre``, enhanced."""
         rows, cols = self._search_slices(centre)
         # Sample a large region sparsely so its cost stays bounded (max_region_px).
-        stride = max(1, math.ceil(math.sqrt((rows.stop - rows.start) * (cols.stop - cols.start) / self.params.max_region_px)))
+        stride = grid_step((rows.stop - rows.start) * (cols.stop - cols.start), self.params.max_region_px)
         sub = (slice(rows.start, rows.stop, stride), slice(cols.start, cols.stop, stride))
         levels = self.params.enhance.levels
         fine, mask = fine_levels_masked(depth[sub], *self._range, levels)
@@ -638,9 +638,7 @@ class VRVTracker(Tracker):
         inner = np.zeros((o_rows.stop - o_rows.start, o_cols.stop - o_cols.start), bool)
         inner[i_rows.start - o_rows.start : i_rows.stop - o_rows.start, i_cols.start - o_cols.start : i_cols.stop - o_cols.start] = True
         step = max(1, round(p.rank_stride_px / region.stride))  # rank_stride_px is in frame pixels
-        if p.max_rank_px:
-            area = (o_rows.stop - o_rows.start) * (o_cols.stop - o_cols.start)
-            step = max(step, math.ceil(math.sqrt(area / p.max_rank_px)))
+        step = max(step, grid_step((o_rows.stop - o_rows.start) * (o_cols.stop - o_cols.start), p.max_rank_px))
         sub = (slice(o_rows.start, o_rows.stop, step), slice(o_cols.start, o_cols.stop, step))
         grey = np.ascontiguousarray(region.grey[sub])
         valid = region.mask[sub].ravel() > 0
