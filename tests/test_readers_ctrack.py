@@ -183,6 +183,13 @@ def test_malformed_meta_and_missing_files(tmp_path: Path) -> None:
     (out / "sequence.json").write_text(json.dumps({**meta, "has_depth": "yes"}))
     with pytest.raises(DatasetError, match="has_depth"):
         open_sequence(out)
+    (out / "sequence.json").write_bytes(b'{"format": "ctrack", "name": "\xff"}')
+    with pytest.raises(DatasetError, match=r"sequence\.json: not UTF-8 text") as err:
+        open_sequence(out)
+    assert err.value.path == out / "sequence.json"
+    (out / "sequence.json").write_text("{\n  \"format\": \"ctrack\",\n  oops\n}\n")
+    with pytest.raises(DatasetError, match=r"sequence\.json:line 3: invalid JSON"):
+        open_sequence(out)
     (out / "sequence.json").write_text(json.dumps(meta))
     (out / "depth" / "000003.png").unlink()
     with pytest.raises(DatasetError, match=r"depth/000003\.png \(frame 3\): missing"):

@@ -195,6 +195,13 @@ def test_malformed_structure(tmp_path: Path) -> None:
     (folder / "frames.json").write_text("{not json")
     with pytest.raises(DatasetError, match=r"frames\.json:line 1: invalid JSON"):
         open_sequence(folder)
+    (folder / "frames.json").write_bytes(b'{"length": 5, "path": "\xff"}')
+    with pytest.raises(DatasetError, match=r"frames\.json: not UTF-8 text") as err:
+        open_sequence(folder)
+    assert err.value.path == folder / "frames.json"
+    (folder / "frames.json").write_text("[1, 2]")
+    with pytest.raises(DatasetError, match=r"frames\.json: expected a JSON object"):
+        open_sequence(folder)
     (folder / "frames.json").write_text(json.dumps(meta))
 
     missing = folder / "rgb" / f"r-{meta['imageTimestamp'][3]}-{meta['imageFrameID'][3]}.png"

@@ -8,6 +8,7 @@ marker ourselves turns that into a :class:`~sessions.errors.DatasetError` naming
 from __future__ import annotations
 
 import abc
+import json
 import math
 import os
 import re
@@ -113,6 +114,23 @@ def read_text_lines(path: Path) -> list[str]:
     while lines and not lines[-1].strip():
         lines.pop()
     return lines
+
+
+def read_json_object(path: Path, missing: str) -> dict:
+    """A JSON object file (frames.json, sequence.json); ``missing`` is the problem reported when it is absent.
+
+    Read through :func:`read_text_lines`, so a file that is not UTF-8 text is a DatasetError naming it too;
+    joining with newlines keeps the JSON parser's line numbers those of the file.
+    """
+    if not path.is_file():
+        raise DatasetError(path, missing)
+    try:
+        data = json.loads("\n".join(read_text_lines(path)))
+    except json.JSONDecodeError as err:
+        raise DatasetError(path, f"invalid JSON: {err.msg}", line=err.lineno) from None
+    if not isinstance(data, dict):
+        raise DatasetError(path, "expected a JSON object")
+    return data
 
 
 _BOX_SEP = re.compile(r"[,\t ]+")

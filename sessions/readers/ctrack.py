@@ -40,6 +40,7 @@ from sessions.readers._common import (
     decode_depth_u16,
     depth_units_to_m,
     list_names,
+    read_json_object,
     read_text_lines,
     require_dir,
 )
@@ -251,12 +252,7 @@ def read_meta(path: Path) -> dict[str, Any]:
             raise DatasetError(meta_path, "missing: the ctrack sequence is incomplete (written last, so the write "
                                           "was interrupted or is still running)")
         raise DatasetError(meta_path, "missing (expected a ctrack sequence folder)")
-    try:
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as err:
-        raise DatasetError(meta_path, f"invalid JSON: {err.msg}", line=err.lineno) from None
-    if not isinstance(meta, dict):
-        raise DatasetError(meta_path, "expected a JSON object")
+    meta = read_json_object(meta_path, "missing (expected a ctrack sequence folder)")
     for key, typ in _META_KEYS.items():
         if key not in meta:
             raise DatasetError(meta_path, f"missing key {key!r}")

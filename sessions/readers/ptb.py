@@ -23,7 +23,6 @@ Layout: ``rgb/r-<imageTimestamp>-<imageFrameID>.png``, ``depth/d-<depthTimestamp
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +38,7 @@ from sessions.readers._common import (
     depth_units_to_m,
     list_names,
     parse_box_lines,
+    read_json_object,
     read_text_lines,
     require_dir,
 )
@@ -114,14 +114,7 @@ def read_ptb_annotations(path: Path | str) -> PTBAnnotations:
     """Parse frames.json, the GT file and init.txt of a PTB folder (images not needed)."""
     path = Path(path)
     meta_path = path / "frames.json"
-    try:
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DatasetError(meta_path, "missing (expected PTB's per-frame sync file)") from None
-    except json.JSONDecodeError as err:
-        raise DatasetError(meta_path, f"invalid JSON: {err.msg}", line=err.lineno) from None
-    if not isinstance(meta, dict):
-        raise DatasetError(meta_path, "expected a JSON object")
+    meta = read_json_object(meta_path, "missing (expected PTB's per-frame sync file)")
     n = meta.get("length")
     if isinstance(n, bool) or not isinstance(n, int) or n <= 0:
         raise DatasetError(meta_path, f"length = {n!r} (expected a positive integer)")
