@@ -1,0 +1,120 @@
+"""What one tab draws (no browser): the GT box kinds, the state banner, the enhanced-depth toggle.
+
+A :class:`ClientView` on a real session store, with a stand-in client that keeps the images the
+tab hands to viser, so the assertions are on the pixels that would be sent.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from app.web import render
+from app.web.context import AppContext, ClientView, ServeConfig
+from app.web.storegt import enhance_function
+from sessions.frames import Frame, GroundTruth
+from sessions.readers import write_sequence
+from sessions.store import Store
+from tracker.types import BoxXYWH
+
+N, W, H = 10, 320, 240  # wide enough that the "unlabelled" banner stays on the colour half
+
+
+def _depth() -> np.ndarray:
+    # A left-to-right ramp over the Kinect range with a hole of no readings: both depth pictures
+    # then differ from column to column, and the hole must stay black in both.
+    d = np.tile(np.linspace(0.6, 4.0, W, dtype=np.float32), (H, 1))
+    d[200:220, 100:140] = 0.0
+    return d
+
+
+class _Scene:
+    def __init__(self) -> None:
+        self.images: list[np.ndarray] = []
+
+    def set_background_image(self, image: np.ndarray, **_kwargs) -> None:
+        self.images.append(image.copy())
+
+
+class _Client:
+    client_id = 7
+
+    def __init__(self) -> None:
+        self.scene = _Scene()
+        self.notes: list[tuple] = []
+
+    def add_notification(self, *args, **kwargs):
+        self.notes.append(args)
+
+
+@pytest.fixture()
+def view(tmp_path):
+    img = np.full((H, W, 3), 90, np.uint8)
+    frames = (Frame(i, img, _depth(), i / 30.0, GroundTruth.box(10, 10, 20, 20)) for i in range(N))
+    seq = write_sequence(tmp_path / "seq", "seq", 30.0, frames, colour_ext=".png")
+    store = Store(tmp_path / "home")
+    store.create_session("v", seq)  # unlabelled: the test draws its own keyframes
+    ctx = AppContext(ServeConfig(home=tmp_path / "home"), store)
+    ctx.open_session("v")
+    v = ClientView(ctx, _Client())  # type: ignore[arg-type]
+    yield v
+    ctx.close()
+    store.close()
+
+
+def _gt_draw(view: ClientView, index: int) -> render.BoxDraw:
+    (d,) = view.overlay_boxes(index)
+    return d
+
+
+def test_keyframes_interpolated_and_initial_box_are_drawn_differently(view: ClientView) -> None:
+    gt = view.ctx.gt
+    gt.set_box(2, BoxXYWH(10, 10, 20, 20), "t")
+    gt.set_box(6, BoxXYWH(30, 20, 20, 20), "t")
+    first, mid, key = _gt_draw(view, 2), _gt_draw(view, 4), _gt_draw(view, 6)
+    assert (first.colour, first.label, first.dashed) == (render.COLOUR_INITIAL, "init", False)
+    assert (mid.colour, mid.label, mid.dashed) == (render.COLOUR_INTERPOLATED, "interp", True)
+    assert mid.box == pytest.approx(BoxXYWH(20, 15, 20, 20))
+    assert (key.colour, key.label, key.dashed) == (render.COLOUR_KEYFRAME, "GT", False)
+    assert len({first.colour, mid.colour, key.colour}) == 3
+    # Touching the interpolated frame makes it a keyframe: drawn solid from then on.
+    gt.set_occluded(4, True, "t")
+    touched = _gt_draw(view, 4)
+    assert (touched.colour, touched.label, touched.dashed) == (render.COLOUR_KEYFRAME, "GT occl", False)
+    assert view.overlay_boxes(7) == [] and view.overlay_boxes(0) == []
+
+
+def test_frames_without_a_box_carry_a_state_banner(view: ClientView) -> None:
+    gt = view.ctx.gt
+    gt.set_box(1, BoxXYWH(10, 10, 20, 20), "t")
+    gt.set_absent(3, "t")
+    gt.set_absent(4, "t", out_of_view=True)
+    assert view.state_banner(1) is None
+    assert view.state_banner(3)[0] == "ABSENT"
+    assert view.state_banner(4)[0] == "OUT OF VIEW"
+    assert view.state_banner(5)[0] == "unlabelled"
+
+
+def test_enhanced_depth_toggle_swaps_the_depth_half_only(view: ClientView) -> None:
+    # A canvas of the composite's own size: no padding, no scaling, so the halves are compared exactly.
+    view.set_canvas(2.0 * W, float(H))
+    sent = view.client.scene.images
+    view.goto(5)
+    plain = sent[-1]
+    assert plain.shape == (H, 2 * W, 3)
+    depth = view.ctx.sequence.load_depth(5)  # as stored (millimetre PNG), not the float ramp written
+    colourised = cv2.cvtColor(render.colourise_depth(depth, (H, W)), cv2.COLOR_BGR2RGB)
+    np.testing.assert_array_equal(plain[:, W:], colourised)
+    view.enhanced = True
+    view.request_redraw()
+    enhanced = sent[-1]
+    grey = cv2.cvtColor(enhance_function()(depth), cv2.COLOR_BGR2RGB)
+    np.testing.assert_array_equal(enhanced[:, W:], grey)
+    assert not np.array_equal(enhanced[:, W:], plain[:, W:])
+    assert (enhanced[:, W:, 0] == enhanced[:, W:, 1]).all()  # the paper's enhanced depth is grey
+    assert (enhanced[210, W + 120] == 0).all() and (plain[210, W + 120] == 0).all()  # no reading stays black
+    np.testing.assert_array_equal(enhanced[:, :W], plain[:, :W])  # the colour half is untouched
+    view.enhanced = False
+    view.request_redraw()
+    np.testing.assert_array_equal(sent[-1], plain)
