@@ -34,7 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sessions.errors import DatasetError
+from sessions.errors import DatasetError, StoreError
 from sessions.frames import GTState, Sequence
 from sessions.readers._common import parse_box_lines, read_text_lines
 from sessions.readers.vot import read_tag
@@ -92,11 +92,15 @@ def read_gt(path: Path | str, format: str, n_frames: int) -> dict[int, Label | A
     p = Path(path)
     if format not in FORMATS:
         raise ValueError(f"GT format {format!r}: expected one of {', '.join(FORMATS)}")
-    if format == "json":
-        return _read_json(p, n_frames)
     if not p.is_file():
-        raise DatasetError(p, "GT file does not exist")
-    lines = read_text_lines(p)
+        raise DatasetError(p, "is a folder, not a GT file" if p.is_dir() else "GT file does not exist")
+    try:
+        if format == "json":
+            return _read_json(p, n_frames)
+        lines = read_text_lines(p)
+    except OSError as err:
+        # Permissions, I/O errors: still one line naming the file, never a traceback.
+        raise DatasetError(p, f"cannot read the GT file ({err.strerror or err})") from None
     gts = parse_box_lines(
         p, lines, n_frames=n_frames, origin=ORIGIN[format],
         field_counts={"otb": (4,), "ptb": (4, 5), "vot": (4, 8)}[format], allow_nan=format != "otb",
@@ -204,20 +208,31 @@ def _box_text(box: BoxXYWH | None, origin: int, nan: str) -> str:
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    """Temp file + fsync + rename: a crash never leaves a half-written GT file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    """Temp file + fsync + rename: a crash never leaves a half-written GT file.
+
+    Failures (the target is a folder, a parent is a file, no permission, disk full) are a
+    StoreError naming the file, so neither the CLI nor the web tool shows a traceback.
+    """
+    if path.is_dir():
+        raise StoreError(f"{path}: is a folder; give the GT file's name (e.g. {path / 'groundtruth.txt'})")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as err:
+        raise StoreError(f"{path}: cannot write the GT file ({err.strerror or err}: {err.filename})") from None
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as err:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(err, OSError):
+            raise StoreError(f"{path}: cannot write the GT file ({err.strerror or err})") from None
         raise
 
 

@@ -76,7 +76,8 @@ def test_show_reports_a_vanished_folder(tmp_path: Path, seq: Path, capsys: pytes
     assert code == 0 and out.splitlines()[1].split()[1] == "missing"
 
 
-@pytest.mark.parametrize("case", ["unknown-session", "no-folder", "garbage-gt", "otb-absent", "not-a-db", "bad-name"])
+@pytest.mark.parametrize("case", ["unknown-session", "no-folder", "garbage-gt", "otb-absent", "not-a-db", "bad-name",
+                                  "out-is-folder", "out-under-file", "import-folder"])
 def test_errors_are_one_line_without_traceback(tmp_path: Path, seq: Path, capsys: pytest.CaptureFixture[str],
                                                case: str) -> None:
     home = tmp_path / "home"
@@ -86,6 +87,8 @@ def test_errors_are_one_line_without_traceback(tmp_path: Path, seq: Path, capsys
         s.set_box("c", 1, (1, 1, 5, 5))
     bad = tmp_path / "groundtruth.txt"
     bad.write_text("1,1,5,5\n1,1,five,5\n")
+    (tmp_path / "outdir").mkdir()
+    (tmp_path / "afile").write_text("")
     argv, expect = {
         "unknown-session": (["show", "nope"], "no session named 'nope' (known: c)"),
         "no-folder": (["new", "d", "--sequence", str(tmp_path / "gone")], "does not exist"),
@@ -93,6 +96,10 @@ def test_errors_are_one_line_without_traceback(tmp_path: Path, seq: Path, capsys
         "otb-absent": (["export-gt", "c", "--format", "otb", "--out", str(tmp_path / "o.txt")], "OTB cannot hold frame 0"),
         "not-a-db": (["list"], "not a ctrack session database"),
         "bad-name": (["new", "a b", "--sequence", str(seq)], "session name 'a b'"),
+        "out-is-folder": (["export-gt", "c", "--format", "vot", "--out", str(tmp_path / "outdir")], "outdir: is a folder"),
+        "out-under-file": (["export-gt", "c", "--format", "ptb", "--out", str(tmp_path / "afile" / "gt.txt")],
+                           "gt.txt: cannot write the GT file"),
+        "import-folder": (["import-gt", "c", str(tmp_path / "outdir"), "--format", "json"], "outdir: is a folder, not a GT file"),
     }[case]
     if case == "not-a-db":
         home = tmp_path / "other"
@@ -103,6 +110,10 @@ def test_errors_are_one_line_without_traceback(tmp_path: Path, seq: Path, capsys
     assert code == 2 and "Traceback" not in err
     assert len(lines) == 2 and lines[0].startswith("ctrack: data directory") and expect in lines[1]
     assert lines[1].startswith("ctrack session: error: ")
+    # The failed command changed nothing and wrote nothing beside its target.
+    with Store(tmp_path / "home") as s:
+        assert s.revision("c") == 2 and [x.name for x in s.list_sessions()] == ["c"]
+    assert [p.name for p in tmp_path.rglob(".*.tmp")] == []
 
 
 def test_new_from_an_archive_keeps_a_copy(tmp_path: Path, seq: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -12,6 +12,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from sessions import gtio
+from sessions.errors import StoreError
 from sessions.store import RunStatus, SequenceStatus, Store, default_home, owner_is_gone
 
 GT_FORMATS = gtio.FORMATS
@@ -73,8 +74,13 @@ def _f(v: object, fmt: str) -> str:
 def run(args: argparse.Namespace) -> int:
     home = args.sub_home or args.home or default_home()
     print(f"ctrack: data directory {home.resolve()}", file=sys.stderr)
-    with Store(home) as store:
-        return _COMMANDS[args.session_command](store, args)
+    try:
+        with Store(home) as store:
+            return _COMMANDS[args.session_command](store, args)
+    except OSError as err:
+        # The store and gtio name their files themselves; this is the backstop for anything else the
+        # OS refuses, so a script still gets one line on stderr and a non-zero exit, never a traceback.
+        raise StoreError(f"{err.filename or home}: {err.strerror or err}") from None
 
 
 def _new(store: Store, args: argparse.Namespace) -> int:
