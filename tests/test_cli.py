@@ -84,3 +84,45 @@ def test_errors_are_one_line_without_traceback(tmp_path, capsys, argv, message):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_synth_same_seed_same_bytes_and_every_command_reads_it(tmp_path, capsys, monkeypatch):
+    import app.running
+    from sessions.readers import CtrackSequence
+    from tests.test_readers_ctrack import folder_digest
+
+    bars = []
+    real_progress = app.running._progress
+
+    def recording_progress(iterable, **kwargs):
+        bars.append(kwargs)
+        return real_progress(iterable, **kwargs)
+
+    monkeypatch.setattr(app.running, "_progress", recording_progress)
+    a, b = tmp_path / "a", tmp_path / "b"
+    for out in (a, b):
+        assert main(["synth", "glove2", "--out", str(out), "--seed", "1", "--frames", "30"]) == 0
+    assert bars == [{"total": 30, "desc": "synth glove2"}] * 2  # the frame stream goes through the progress bar
+    assert folder_digest(a) == folder_digest(b)
+    seq = CtrackSequence(a)
+    assert (len(seq), seq.source["scenario"], seq.source["seed"]) == (30, "glove2", 1)
+
+    # An existing sequence is not replaced silently; --overwrite replaces it, and another seed differs.
+    capsys.readouterr()
+    assert main(["synth", "glove2", "--out", str(a), "--seed", "2", "--frames", "30"]) == 2
+    err = capsys.readouterr().err
+    assert "use --overwrite" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert folder_digest(a) == folder_digest(b)
+    assert main(["synth", "glove2", "--out", str(a), "--seed", "2", "--frames", "30", "--overwrite"]) == 0
+    assert folder_digest(a) != folder_digest(b) and CtrackSequence(a).source["seed"] == 2
+
+    # Readable by every command that takes a sequence.
+    out = tmp_path / "r.txt"
+    assert main(["track", str(b), "--tracker", "static", "--out", str(out)]) == 0
+    assert len(out.read_text().splitlines()) == 30
+    capsys.readouterr()
+    assert main(["eval", str(b), str(out), "--json"]) == 0
+    scored = sum(g.state.value != "unlabelled" for g in CtrackSequence(b).ground_truth)
+    assert json.loads(capsys.readouterr().out)["n_scored"] == scored == 30
+    assert main(["table", "--trackers", "static", str(b), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["frames_scored"] == 30

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import zlib
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -12,7 +13,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from sessions.frames import ABSENT, GroundTruth, Sequence
+from sessions.frames import ABSENT, Frame, GroundTruth, Sequence
 from sessions.readers.ctrack import FrameFlags, write_sequence
 from sessions.synthetic.geometry import (
     PlaneView,
@@ -350,8 +351,15 @@ def make_scenario(name: str, seed: int = 0, frames: int | None = None, *, kinect
 
 
 def write_scenario(name: str, out_dir: Path | str, seed: int = 0, frames: int | None = None, *,
-                   overwrite: bool = False, colour_ext: str = ".jpg") -> Path:
-    """Render a scenario into ``out_dir`` in ctrack's own layout (streamed, one frame in memory)."""
+                   overwrite: bool = False, colour_ext: str = ".jpg",
+                   progress: Callable[[Iterator[Frame], int], Iterable[Frame]] | None = None) -> Path:
+    """Render a scenario into ``out_dir`` in ctrack's own layout (streamed, one frame in memory).
+
+    Args:
+        progress: wraps the frame stream (given it and the frame count), e.g. in a progress bar; it
+            must yield the frames unchanged.
+    """
     seq = make_scenario(name, seed, frames)
-    return write_sequence(out_dir, seq.name, seq.fps, seq.frames(), seq.flags, seq.source,
+    stream: Iterable[Frame] = seq.frames() if progress is None else progress(seq.frames(), len(seq))
+    return write_sequence(out_dir, seq.name, seq.fps, stream, seq.flags, seq.source,
                           colour_ext=colour_ext, overwrite=overwrite)
