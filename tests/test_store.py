@@ -23,6 +23,7 @@ from sessions.store import (
     Store,
     default_home,
     record_to_json,
+    software_version,
 )
 from tests.fixtures_readers import otb_copy
 from tracker.types import BoxXYWH, FrameRecord
@@ -303,7 +304,12 @@ def test_run_lifecycle_and_metrics_against_gt_as_it_was(store: Store) -> None:
         store.set_box("s1", f, (10 + f, 10, 20, 20))
     ps = store.save_params("s1", "p", "ct", {"rate": 0.8})
     run = store.start_run("s1", "ct", ps.params, start_frame=0, init_box=(10, 10, 20, 20), seed=3, param_set=ps)
-    assert run.status is RunStatus.RUNNING and run.software_version and run.param_set_id == ps.id
+    assert run.status is RunStatus.RUNNING and run.param_set_id == ps.id
+    # What the run is reproducible from, as stored (read back, not the object start_run built).
+    stored = store.get_run(run.id)
+    assert (stored.tracker, stored.params, stored.seed, stored.start_frame, stored.init_box) == (
+        "ct", {"rate": 0.8}, 3, 0, BoxXYWH(10, 10, 20, 20))
+    assert stored.software_version == software_version() and stored.gt_revision is None and stored.metrics is None
     # Frames 0..9 on the GT, 10..19 far away: SR 50 %.
     recs = [FrameRecord(f, BoxXYWH(10 + f, 10, 20, 20) if f < 10 else BoxXYWH(200, 200, 20, 20), 0.9, 1.5,
                         _Detail(_Mode.TRACK, np.zeros(2), np.float32(f), (f, f))) for f in range(20)]
@@ -328,6 +334,34 @@ def test_run_lifecycle_and_metrics_against_gt_as_it_was(store: Store) -> None:
     with pytest.raises(StoreError, match="already finished"):
         store.finish_run(run.id, RunStatus.CANCELLED)
     assert [r.id for r in store.list_runs("s1")] == [run.id]
+
+
+def test_run_refers_to_the_parameter_set_it_ran_with(store: Store) -> None:
+    v1 = store.save_params("s1", "p", "ct", _P())
+    v2 = store.save_params("s1", "p", "ct", {"rate": 0.5, "n": 3})
+    other = store.save_params("s1", "q", "ct-kalman", {"rate": 0.5, "n": 3})
+
+    def run(tracker: str, params: object, **kw: object) -> int | None:
+        return store.start_run("s1", tracker, params, start_frame=0, init_box=(1, 1, 5, 5), **kw).param_set_id
+
+    # Without param_set: the saved set with the same tracker and the same full parameters.
+    assert run("ct", _P()) == v1.id
+    assert run("ct", {"n": 3, "rate": 0.5}) == v2.id
+    assert run("ct-kalman", {"rate": 0.5, "n": 3}) == other.id
+    # A newer version with the same parameters is the one referred to.
+    v3 = store.save_params("s1", "p", "ct", _P())
+    assert run("ct", _P()) == v3.id
+    # Unsaved parameters: no set (the full parameters are still stored with the run).
+    assert run("ct", {"rate": 0.7, "n": 3}) is None
+    assert run("ct", {"rate": 0.5}) is None
+    # An explicit set must be the parameters that ran.
+    with pytest.raises(ValueError, match="parameter set 'p' version 1 holds other parameters than the run's"):
+        run("ct", {"rate": 0.5, "n": 3}, param_set=v1)
+    with pytest.raises(ValueError, match="parameter set 'q' version 1 is for tracker 'ct-kalman'"):
+        run("ct", {"rate": 0.5, "n": 3}, param_set=other.id)
+    with pytest.raises(StoreError, match="no parameter set with id 999"):
+        run("ct", _P(), param_set=999)
+    assert len(store.list_runs("s1")) == 6
 
 
 def test_run_with_absent_frames_and_cancel(store: Store) -> None:

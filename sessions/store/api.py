@@ -889,7 +889,13 @@ class Store:
         seed: int | None = None,
         param_set: ParamSet | int | None = None,
     ) -> RunInfo:
-        """Record the start of a run (status RUNNING) with its full parameters and software version."""
+        """Record the start of a run (status RUNNING) with its full parameters and software version.
+
+        The run refers to the parameter set it ran with: ``param_set`` when given (it must hold exactly
+        these parameters for this tracker, else ValueError), otherwise the session's most recently
+        saved set whose tracker and full parameters equal the run's, if any. A run of unsaved
+        parameters keeps ``param_set_id`` None; its full parameters are stored either way.
+        """
         text = _params_json(params, f"run of {tracker!r}")
         start_frame = _frame_index(name, start_frame)
         box = BoxXYWH(*(float(v) for v in init_box)).validate("initial box")
@@ -903,14 +909,26 @@ class Store:
             sid, n = self._sid_and_count(c, name)
             if not 0 <= start_frame < n:
                 raise ValueError(f"session {name!r}: start frame {start_frame} out of range 0..{n - 1}")
-            if ps_id is not None and not c.execute("SELECT 1 FROM param_sets WHERE id = ? AND session_id = ?",
-                                                   (ps_id, sid)).fetchone():
-                raise StoreError(f"session {name!r}: no parameter set with id {ps_id}")
+            ps = ps_id
+            if ps is not None:
+                row = c.execute("SELECT name, version, tracker, params_json FROM param_sets WHERE id = ? AND session_id = ?",
+                                (ps, sid)).fetchone()
+                if row is None:
+                    raise StoreError(f"session {name!r}: no parameter set with id {ps}")
+                # Both texts come from _params_json (sorted keys), so equal parameters give equal text.
+                if row[2] != tracker or row[3] != text:
+                    what = f"is for tracker {row[2]!r}" if row[2] != tracker else "holds other parameters than the run's"
+                    raise ValueError(f"session {name!r}: parameter set {row[0]!r} version {row[1]} {what}; "
+                                     "pass the set's own parameters or no parameter set")
+            else:
+                row = c.execute("SELECT id FROM param_sets WHERE session_id = ? AND tracker = ? AND params_json = ? "
+                                "ORDER BY id DESC LIMIT 1", (sid, tracker, text)).fetchone()
+                ps = None if row is None else int(row[0])
             return int(c.execute(
                 "INSERT INTO runs (session_id, tracker, params_json, param_set_id, seed, start_frame, init_x, init_y, "
                 "init_w, init_h, software_version, status, started_at, owner) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, "
                 "'running', ?, ?) RETURNING id",
-                (sid, tracker, text, ps_id, seed, start_frame, *box, version, now, _owner()),
+                (sid, tracker, text, ps, seed, start_frame, *box, version, now, _owner()),
             ).fetchone()[0])
 
         return self.get_run(self._db.write(body, f"starting a run in session {name!r}"))
