@@ -117,17 +117,27 @@ def test_same_seed_gives_the_same_bytes_in_any_render_order() -> None:
     assert a.ground_truth == b.ground_truth and a.flags == b.flags and a.source == b.source
 
 
-def test_different_seeds_give_different_paths_textures_and_timings() -> None:
-    seqs = [make_scenario("note", seed=s, frames=200) for s in (0, 1, 2)]  # construction only: no rendering
+# Scenarios whose event timings are seeded (approach's start and stop are fixed fractions; book has none).
+SEEDED_EVENTS = ("note", "glove1", "glove2")
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_different_seeds_give_different_paths_textures_and_timings(name: str) -> None:
+    seqs = [make_scenario(name, seed=s, frames=200) for s in (0, 1, 2)]  # construction only: no rendering
     for x, y in [(0, 1), (0, 2), (1, 2)]:
         gap = np.nanmean(np.linalg.norm(_centres(seqs[x]) - _centres(seqs[y]), axis=1))
         assert gap > 30.0, f"seeds {x} and {y}: paths only {gap:.1f} px apart on average"
         assert seqs[x].source["textures"]["target"] != seqs[y].source["textures"]["target"]
         assert seqs[x].source["textures"]["background"] != seqs[y].source["textures"]["background"]
-        assert seqs[x].scene.events != seqs[y].scene.events
-    # And the pixels differ by more than noise.
-    d = np.abs(seqs[0].render(0).colour_bgr.astype(int) - seqs[1].render(0).colour_bgr.astype(int))
-    assert d.mean() > 20
+        if name in SEEDED_EVENTS:
+            assert seqs[x].scene.events != seqs[y].scene.events
+            # The occluder/excursion windows move in time, not just the noise.
+            starts = [w[0] for w in seqs[x].scene.events.values()], [w[0] for w in seqs[y].scene.events.values()]
+            assert starts[0] != starts[1]
+    if name == "note":
+        # And the pixels differ by more than noise.
+        d = np.abs(seqs[0].render(0).colour_bgr.astype(int) - seqs[1].render(0).colour_bgr.astype(int))
+        assert d.mean() > 20
 
 
 @pytest.mark.parametrize("name", list(SCENARIOS))
@@ -159,7 +169,7 @@ def test_gt_box_is_the_rendered_outline_mask_bbox(name: str) -> None:
     """The GT rule: bbox (pixel-edge coordinates) of the pixels whose centre lies in the target's projected
     outline, visible or occluded, inside the image. Checked against the renderer's own masks."""
     seq = make_scenario(name, seed=1, frames=40)
-    checked = 0
+    checked = unoccluded = 0
     for i in range(0, len(seq), 3):
         gt = seq.ground_truth[i]
         outline = seq.target_outline_mask(i)
@@ -170,6 +180,12 @@ def test_gt_box_is_the_rendered_outline_mask_bbox(name: str) -> None:
         ys, xs = np.nonzero(outline)
         b = gt.box_xywh
         assert (b.x, b.y, b.x + b.w, b.y + b.h) == (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1), f"frame {i}"
+        if seq.flags[i].occluded == 0.0:
+            # Nothing in front: the renderer's own label map (painter's order + z-test, not the GT code path)
+            # shows the whole outline, so the bbox of the pixels it drew as target is the GT box too.
+            vy, vx = np.nonzero(visible)
+            assert (b.x, b.y, b.x + b.w, b.y + b.h) == (vx.min(), vy.min(), vx.max() + 1, vy.max() + 1), f"frame {i}"
+            unoccluded += 1
         # And the rasterised box is the projected outline to within a pixel when nothing clips it.
         corners = seq.target_view(i).corners_px
         if clip_to_rect(corners, W, H).shape[0] == 4 and np.all((corners >= 0) & (corners <= [W, H])):
@@ -177,7 +193,7 @@ def test_gt_box_is_the_rendered_outline_mask_bbox(name: str) -> None:
             assert np.all(np.abs(np.array([b.x, b.y]) - lo) <= 1.0), f"frame {i}"
             assert np.all(np.abs(np.array([b.x + b.w, b.y + b.h]) - hi) <= 1.0), f"frame {i}"
         checked += 1
-    assert checked >= 8
+    assert checked >= 8 and unoccluded >= 8
 
 
 @pytest.mark.parametrize("name", ["note", "glove1", "glove2"])
