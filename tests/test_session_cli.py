@@ -53,6 +53,41 @@ def test_home_from_environment(tmp_path: Path, seq: Path, capsys: pytest.Capture
     assert (tmp_path / "envhome" / "ctrack.db").is_file()
 
 
+def test_home_flag_beats_environment_and_default_is_ctrack_data(
+        tmp_path: Path, seq: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CTRACK_HOME", str(tmp_path / "envhome"))
+    code, _, err = _run(capsys, "session", "new", "x", "--sequence", str(seq), "--home", str(tmp_path / "flag"))
+    assert code == 0 and f"data directory {(tmp_path / 'flag').resolve()}" in err
+    assert (tmp_path / "flag" / "ctrack.db").is_file() and not (tmp_path / "envhome").exists()
+    monkeypatch.delenv("CTRACK_HOME")
+    monkeypatch.chdir(tmp_path)
+    code, _, err = _run(capsys, "session", "new", "y", "--sequence", str(seq))
+    assert code == 0 and f"data directory {(tmp_path / 'ctrack-data').resolve()}" in err
+    assert (tmp_path / "ctrack-data" / "ctrack.db").is_file()
+
+
+@pytest.mark.parametrize("fmt", ["otb", "ptb", "vot", "json"])
+def test_export_then_import_with_explicit_format(tmp_path: Path, seq: Path, capsys: pytest.CaptureFixture[str],
+                                                 fmt: str) -> None:
+    """Every --format spelling of export-gt and import-gt; the file name says nothing about the format."""
+    home = tmp_path / "home"
+    with Store(home) as s:
+        s.create_session("a", seq, import_gt=True)
+        s.create_session("b", seq)
+        if fmt != "otb":  # OTB has no absent marker
+            s.set_absent("a", 3, occluded=True)
+    out = tmp_path / "exported" / "boxes.dat"
+    code, text, _ = _run(capsys, "session", "export-gt", "a", "--format", fmt, "--out", str(out), "--home", str(home))
+    assert code == 0 and str(out) in text and out.is_file()
+    code, text, _ = _run(capsys, "session", "import-gt", "b", str(out), "--format", fmt, "--home", str(home))
+    assert code == 0 and "15 frame(s) changed" in text
+    with Store(home) as s:
+        a, b = s.annotations("a"), s.annotations("b")
+        assert [(x.frame, x.box) for x in b] == [(x.frame, x.box) for x in a]
+        # Flags survive where the format has them (VOT's tag files, JSON).
+        assert b[3].occluded is (fmt in ("vot", "json"))
+
+
 def test_runs_table(tmp_path: Path, seq: Path, capsys: pytest.CaptureFixture[str]) -> None:
     home = tmp_path / "home"
     with Store(home) as s:

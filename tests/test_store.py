@@ -7,6 +7,7 @@ import enum
 import json
 import random
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -91,10 +92,13 @@ def test_unreadable_sequence_creates_nothing(store: Store, tmp_path: Path) -> No
 
 
 def test_set_box_absent_clear_and_flags(store: Store) -> None:
+    t0 = time.time()
     e = store.set_box("s1", 3, (1, 2, 30, 40), author="ann")
     assert e is not None and e.kind is EditKind.EDIT and e.revision == 1 and e.frames == (3,)
     a = store.get_annotation("s1", 3)
     assert a is not None and a.box == BoxXYWH(1.0, 2.0, 30.0, 40.0) and a.author == "ann"
+    # When: the commit's own time, stored with the label and with its history entry.
+    assert t0 <= a.updated_at <= time.time() and a.updated_at == e.created_at
     assert a.origin is Origin.DRAWN and a.keyframe and not a.occluded
     store.set_flags("s1", 3, occluded=True)
     # A new box keeps the frame's flags unless told otherwise.
@@ -227,11 +231,13 @@ def test_history_replay_and_at_revision(store: Store) -> None:
 
 def test_threads_editing_one_store(store: Store) -> None:
     errors: list[BaseException] = []
+    acked: list[int] = []
 
     def work(t: int) -> None:
         try:
             for k in range(25):
-                store.set_box("s1", (t * 25 + k) % 20, (t, k, 5 + k, 5 + t))
+                e = store.set_box("s1", (t * 25 + k) % 20, (t, k, 5 + k, 5 + t))
+                acked.append(e.id)
                 store.get_annotation("s1", k % 20)
         except BaseException as err:
             errors.append(err)
@@ -243,8 +249,9 @@ def test_threads_editing_one_store(store: Store) -> None:
         th.join()
     assert errors == []
     hist = store.history("s1", limit=None, with_changes=False)
-    # Some edits may repeat a frame's current box and be skipped; none may be lost.
-    assert store.revision("s1") == len(hist) and len(hist) >= 6 * 25 - 20
+    # Every (thread, k) box is distinct, so no edit is skipped as unchanged and none may be lost.
+    assert sorted(acked) == sorted(e.id for e in hist) and len(acked) == 6 * 25
+    assert store.revision("s1") == 6 * 25 and [e.revision for e in hist] == list(range(150, 0, -1))
 
 
 def test_ground_truth_list_for_evaluation(store: Store) -> None:
