@@ -298,6 +298,15 @@ def write_gt(
     _atomic_write(p, "".join(ln + "\n" for ln in lines))
     files = [p]
     if format == "vot":
+        # Import reads every occlusion/out-of-view tag beside groundtruth.txt; one left over from the
+        # dataset (full-occlusion.tag, ...) would be OR-ed into these flags on re-import. Never deleted
+        # here (it is the user's file), only reported.
+        ours = {"occlusion.tag", "out-of-frame.tag"}
+        foreign = sorted(t.name for t in p.parent.glob("*.tag")
+                         if t.name not in ours and t.stem in OCCLUSION_TAGS + OUT_OF_VIEW_TAGS)
+        if foreign:
+            notes.append(f"{', '.join(foreign)} already beside {p.name}: importing it back would also read "
+                         f"{'that file' if len(foreign) == 1 else 'those files'}; export to an empty folder for a clean round trip")
         for tag, attr in (("occlusion", "occluded"), ("out-of-frame", "out_of_view")):
             tp = p.parent / f"{tag}.tag"
             flags = [int(bool(getattr(by_frame[i], attr))) if i in by_frame else 0 for i in frames]

@@ -67,6 +67,21 @@ def test_vot_round_trip_keeps_boxes_absent_and_flags(store: Store, tmp_path: Pat
     assert {x.origin for x in b} == {Origin.IMPORTED}
 
 
+def test_vot_export_names_leftover_tag_files(store: Store, tmp_path: Path) -> None:
+    _fill(store)
+    out = tmp_path / "vot" / "groundtruth.txt"
+    out.parent.mkdir()
+    (out.parent / "full-occlusion.tag").write_text("1\n" * 10)
+    (out.parent / "camera_motion.tag").write_text("1\n" * 10)  # not a flag ctrack reads: no note
+    rep = gtio.export_gt(store, "a", out, "vot")
+    assert [n for n in rep.notes if ".tag" in n] == [
+        "full-occlusion.tag already beside groundtruth.txt: importing it back would also read that file; "
+        "export to an empty folder for a clean round trip"]
+    assert (out.parent / "full-occlusion.tag").read_text() == "1\n" * 10  # left alone
+    clean = gtio.export_gt(store, "a", tmp_path / "clean" / "groundtruth.txt", "vot")
+    assert not [n for n in clean.notes if ".tag" in n]
+
+
 def test_otb_round_trip_is_one_based(store: Store, tmp_path: Path) -> None:
     store.set_box("a", 0, (0, 0, 10, 10))
     store.set_box("a", 1, (0.1, 2.675, 10.5, 7.25))
