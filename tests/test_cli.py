@@ -126,3 +126,46 @@ def test_synth_same_seed_same_bytes_and_every_command_reads_it(tmp_path, capsys,
     assert json.loads(capsys.readouterr().out)["n_scored"] == scored == 30
     assert main(["table", "--trackers", "static", str(b), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["frames_scored"] == 30
+
+
+def test_table_static_on_every_shared_otb_sequence(capsys):
+    """The issue's "done when": the static baseline over all shared OTB sequences, checked against SR and
+    CLE computed here straight from the GT files (static box = GT row 1 in every frame)."""
+    import re
+
+    from tests.conftest import OTB_NAMES
+
+    assert main(["table", "--trackers", "static", *(str(OTB_DIR / n) for n in OTB_NAMES), "--json"]) == 0
+    rows = {r["sequence"]: r for r in map(json.loads, capsys.readouterr().out.splitlines())}
+    assert set(rows) == set(OTB_NAMES)
+    for name in OTB_NAMES:
+        text = (OTB_DIR / name / "groundtruth_rect.txt").read_text().split("\n")
+        g = np.array([[float(v) for v in re.split(r"[,\t ]+", line.strip())] for line in text if line.strip()])
+        b = g[0]
+        iw = np.clip(np.minimum(g[:, 0] + g[:, 2], b[0] + b[2]) - np.maximum(g[:, 0], b[0]), 0, None)
+        ih = np.clip(np.minimum(g[:, 1] + g[:, 3], b[1] + b[3]) - np.maximum(g[:, 1], b[1]), 0, None)
+        overlap = iw * ih / (g[:, 2] * g[:, 3] + b[2] * b[3] - iw * ih)
+        cle = np.hypot(g[:, 0] + g[:, 2] / 2 - b[0] - b[2] / 2, g[:, 1] + g[:, 3] / 2 - b[1] - b[3] / 2)
+        row = rows[name]
+        assert row["frames_scored"] == len(g)  # Football1: its 74 GT lines, not its 81 images
+        assert row["sr"]["mean"] == pytest.approx(100 * np.mean(overlap > 0.5))
+        assert row["cle"]["mean"] == pytest.approx(cle.mean())
+
+
+def test_eval_human_table_names_every_metric(tmp_path, capsys):
+    seq = _tiny_sequence(tmp_path)
+    out = tmp_path / "r.txt"
+    assert main(["track", str(seq), "--tracker", "static", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["eval", str(seq), str(out)]) == 0
+    # Per-frame IoU of the static box against GT moving 1 px/frame, then the absent frame with a box (0).
+    ious = np.array([1, 11 / 13, 10 / 14, 9 / 15, 8 / 16, 0])
+    auc = np.mean([np.mean(ious > t) for t in np.linspace(0, 1, 21)])
+    assert capsys.readouterr().out.splitlines() == [
+        "sequence  tiny",
+        "frames    6 scored (1 absent in GT, 0 lost)",
+        "SR        66.7 %   (IoU > 0.5)",
+        "CLE       2.0 px",
+        f"AUC       {auc:.3f}",
+        "P@20      100.0 %",
+    ]
