@@ -1,6 +1,8 @@
 """VR-V on the five synthetic Kinect scenarios: it follows the target until the first occlusion.
 
-VR-V has no scale estimate of its own; like ``rgbd`` (box size ∝ 1/depth) the driver here resizes it
+Every frame up to the first disturbance is tracked (on book and approach, 150 frames, that is the
+whole sequence, so approach's full 3.4 → 1.0 m run is covered), on two seeds: a single seed could
+hide a failure the scene randomisation exposes. VR-V has no scale estimate of its own; like ``rgbd`` (box size ∝ 1/depth) the driver here resizes it
 from its own reported target depth, through the public ``resize``.
 """
 
@@ -13,7 +15,7 @@ from sessions.synthetic import SCENARIOS, make_scenario
 from tracker.vrv import VRVParams, VRVTracker
 
 FRAMES = 150  # events sit at fractions of the length; shorter makes glove2 leave at >100 px/frame
-MAX_TRACKED = 60  # frames tracked at most (rendering dominates the test's time)
+SEEDS = (0, 1)
 
 
 def _first_disturbed(seq) -> int:
@@ -45,14 +47,16 @@ def _run_until(seq, stop: int, params: VRVParams) -> tuple[np.ndarray, np.ndarra
     return np.array(errors), np.array(inside)
 
 
+@pytest.mark.parametrize("seed", SEEDS)
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
-def test_follows_each_scenario_until_occluded(name):
-    seq = make_scenario(name, seed=0, frames=FRAMES)
-    stop = min(_first_disturbed(seq), MAX_TRACKED)
-    assert stop >= 15, f"{name}: only {stop} undisturbed frames to test on"
+def test_follows_each_scenario_until_occluded(name, seed):
+    seq = make_scenario(name, seed=seed, frames=FRAMES)
+    stop = _first_disturbed(seq)
+    assert stop >= 30, f"{name} seed {seed}: only {stop} undisturbed frames to test on"
     errors, inside = _run_until(seq, stop, VRVParams())
-    assert inside.all(), f"{name}: centre left the GT box at frames {np.flatnonzero(~inside) + 1}"
-    assert errors.mean() < 4.0, f"{name}: mean centre error {errors.mean():.1f} px"
+    where = f"{name} seed {seed}"
+    assert inside.all(), f"{where}: centre left the GT box at frames {np.flatnonzero(~inside) + 1}"
+    assert errors.mean() < 4.0, f"{where}: mean centre error {errors.mean():.1f} px"
 
 
 def test_five_scenarios_are_covered():
