@@ -431,6 +431,19 @@ def test_shortened_sequence_is_refused_when_opened(tmp_path: Path) -> None:
             s.open_sequence("a")
 
 
+def test_resized_sequence_is_refused_when_opened(tmp_path: Path) -> None:
+    d = otb_copy(tmp_path / "a", "Couple", n_images=12)  # 320x240
+    with Store(tmp_path / "h") as s:
+        s.create_session("a", d)
+        wider = sorted((otb_copy(tmp_path / "b", "Crossing", n_images=12) / "img").iterdir())  # 360x240
+        for mine, other in zip(sorted((d / "img").iterdir()), wider, strict=True):
+            mine.unlink()
+            mine.symlink_to(other.resolve())
+        assert "image size was 320x240, now 360x240" in s.verify_sequence("a").problems
+        with pytest.raises(StoreError, match="frames are now 360x240, the session was made on 320x240"):
+            s.open_sequence("a")
+
+
 def test_damaged_session_row_does_not_hide_the_others(tmp_path: Path, seq_dir: Path) -> None:
     import sqlite3
 

@@ -446,14 +446,21 @@ class Store:
         return FingerprintReport(name, str(path), status, exp, actual, problems)
 
     def open_sequence(self, name: str) -> Sequence:
-        """The session's sequence, opened with the readers; refuses a sequence whose frame count changed
-        (annotations are per frame index and would silently shift)."""
+        """The session's sequence, opened with the readers; refuses a sequence whose frame count or frame
+        size changed (annotations are per frame index in pixels: they would silently shift or no longer
+        fit). Changed pixels at the same size are :meth:`verify_sequence`'s to report, not a refusal."""
         info = self.get_session(name)
         seq = self._open(Path(info.sequence_path), info.sequence_format)
         if len(seq) != info.frame_count:
             raise StoreError(
                 f"session {name!r}: {info.sequence_path} now has {len(seq)} frames, the session was made "
                 f"with {info.frame_count}; annotations would no longer line up"
+            )
+        w, h = seq.image_size
+        if (w, h) != (info.fingerprint.width, info.fingerprint.height):
+            raise StoreError(
+                f"session {name!r}: {info.sequence_path} frames are now {w}x{h}, the session was made on "
+                f"{info.fingerprint.width}x{info.fingerprint.height}; its boxes would no longer fit"
             )
         return seq
 
