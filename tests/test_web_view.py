@@ -118,3 +118,87 @@ def test_enhanced_depth_toggle_swaps_the_depth_half_only(view: ClientView) -> No
     view.enhanced = False
     view.request_redraw()
     np.testing.assert_array_equal(sent[-1], plain)
+
+
+class _SceneWithEvents:
+    """A real viser scene for the panels' mouse bindings; the images still go to the stand-in."""
+
+    def __init__(self, events, images: _Scene) -> None:
+        self._events, self.images = events, images.images
+        self._keep = images
+
+    def set_background_image(self, image, **kwargs) -> None:
+        self._keep.set_background_image(image, **kwargs)
+
+    def __getattr__(self, name):
+        return getattr(self._events, name)
+
+
+@pytest.fixture()
+def panels(view: ClientView):
+    """The player and annotation panels, built on a real viser server's broadcast GUI (no browser)."""
+    import viser
+
+    from app.web.panels import AnnotatePanel, PlayerPanel
+
+    server = viser.ViserServer(port=0, verbose=False)
+    client = view.client
+    client.gui = server.gui
+    client.scene = _SceneWithEvents(server.scene, client.scene)
+    player, annotate = PlayerPanel(view), AnnotatePanel(view)
+    view.panels += [player, annotate]
+    yield view, player, annotate
+    for p in view.panels:
+        p.close()
+    server.stop()
+
+
+def _wait(pred, what: str, timeout_s: float = 10.0):
+    import time
+
+    end = time.monotonic() + timeout_s
+    while not (value := pred()):
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.02)
+    return value
+
+
+def test_saved_indicator_says_not_saved_when_the_store_write_fails(panels, monkeypatch) -> None:
+    from sessions.errors import StoreError
+
+    view, player, annotate = panels
+    store = view.ctx.store
+    view.goto(3)
+    annotate.xy.value, annotate.wh.value = (10.0, 12.0), (30.0, 20.0)  # as typed in the number fields
+    _wait(lambda: (a := store.get_annotation("v", 3)) is not None and a.box == BoxXYWH(10, 12, 30, 20), "box stored")
+    _wait(lambda: player.saved.content.startswith("**Saved**"), "saved indicator")
+
+    def locked(*_args, **_kwargs):
+        raise StoreError("session 'v': database is locked")
+
+    monkeypatch.setattr(store, "apply_batch", locked)
+    annotate.xy.value = (40.0, 12.0)
+    _wait(lambda: player.saved.content.startswith("**NOT SAVED**"), "not-saved indicator")
+    assert "database is locked" in player.saved.content
+    assert any("Box not saved" in n[0] for n in view.client.notes)
+    assert store.get_annotation("v", 3).box.x == 10  # nothing was written
+    monkeypatch.undo()
+    annotate.xy.value = (41.0, 12.0)
+    _wait(lambda: player.saved.content.startswith("**Saved**"), "saved again once the store takes the write")
+    assert store.get_annotation("v", 3).box.x == 41
+
+
+def test_a_refused_action_is_a_notification_not_a_failed_save(panels) -> None:
+    from app.web.panels import writes
+
+    view, player, annotate = panels
+    view.goto(5)
+    annotate.set_box(BoxXYWH(5, 5, 10, 10))
+    shown = player.saved.content
+    assert shown.startswith("**Saved**")
+    view.goto(6)  # unlabelled: nothing to flag occluded
+
+    writes(view, "Not saved")(annotate.toggle_occluded)()
+    assert player.saved.content == shown  # the earlier save still stands
+    assert any(n[0] == "Not saved" and "no box to flag occluded" in n[1] for n in view.client.notes)

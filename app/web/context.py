@@ -501,8 +501,11 @@ class ClientView:
         except Exception:  # noqa: BLE001 - the tab may be gone
             pass
 
-    def guarded(self, title: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-        """Decorator for UI callbacks: exceptions become a red notification titled ``title``."""
+    def guarded(
+        self, title: str, *, on_error: Callable[[Exception], None] | None = None
+    ) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+        """Decorator for UI callbacks: exceptions become a red notification titled ``title``
+        (``on_error`` sees the exception first, e.g. to mark an edit as not saved)."""
 
         def deco(fn: Callable[..., Any]) -> Callable[..., Any]:
             @functools.wraps(fn)
@@ -510,6 +513,11 @@ class ClientView:
                 try:
                     return fn(*args, **kwargs)
                 except Exception as err:  # noqa: BLE001 - shown to the user, never as a traceback
+                    if on_error is not None:
+                        try:
+                            on_error(err)
+                        except Exception:  # noqa: BLE001 - the notification below must still be shown
+                            traceback.print_exc()
                     self.notify_error(title, err)
                     return None
 

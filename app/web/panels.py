@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
+from functools import partial
+from typing import Any
 
 from app.web import propagation as prop
 from app.web import review
@@ -213,6 +216,23 @@ def saved(view: ClientView, ok: bool = True, text: str = "") -> None:
         player.show_saved(ok, text)
 
 
+def writes(view: ClientView, title: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """:meth:`ClientView.guarded` for a UI action that writes to the store.
+
+    A refused action (``ValueError``: e.g. no box to flag occluded; checked before anything is
+    written) is a notification only. Any other failure is a write that did not happen (the store
+    raised: disk full, database locked, ...): the saved indicator then reads NOT SAVED until the
+    next write succeeds, so the last "Saved" line never vouches for an edit that was lost.
+    """
+
+    def failed(err: Exception) -> None:
+        player = _player(view)
+        if player is not None and not isinstance(err, ValueError):
+            player.show_saved(False, str(err) or type(err).__name__)
+
+    return view.guarded(title, on_error=failed)
+
+
 class AnnotatePanel(Panel):
     """Draw (drag), adjust (fields, shift-click a corner), delete, absent/occluded/out of view, undo/redo."""
 
@@ -246,19 +266,19 @@ class AnnotatePanel(Panel):
             if self._field_timer is not None:
                 self._field_timer.cancel()
                 if self._field_pending is not None and self._field_pending[0] != box[0]:
-                    view.guarded("Box not saved")(self._apply_fields)(*self._field_pending)  # another frame's edit
+                    writes(view, "Box not saved")(self._apply_fields)(*self._field_pending)  # another frame's edit
             self._field_pending = box
-            self._field_timer = threading.Timer(0.4, view.guarded("Box not saved")(self._apply_fields), args=box)
+            self._field_timer = threading.Timer(0.4, writes(view, "Box not saved")(self._apply_fields), args=box)
             self._field_timer.daemon = True
             self._field_timer.start()
 
         @self.flags.on_click
-        @view.guarded("Not saved")
+        @writes(view, "Not saved")
         def _(ev) -> None:
             {"Absent": self.absent, "Occluded": self.toggle_occluded, "Out of view": self.out_of_view}[ev.target.value]()
 
         @self.edit.on_click
-        @view.guarded("Not saved")
+        @writes(view, "Not saved")
         def _(ev) -> None:
             {"Delete": self.delete, "Keyframe": self.keyframe, "Undo": self.undo, "Redo": self.redo}[ev.target.value]()
 
@@ -282,7 +302,7 @@ class AnnotatePanel(Panel):
             ("Redo (Ctrl+Y)", "Y", "cmd/ctrl", self.redo),
         ):
             cmd = gui.add_command(label, hotkey=key, modifier=mod)
-            cmd.on_trigger(view.guarded(f"{label} failed")(lambda _ev, fn=fn: fn()))
+            cmd.on_trigger(writes(view, f"{label} failed")(lambda _ev, fn=fn: fn()))
         self.on_frame()
         self.show_undo_state()
 
@@ -311,7 +331,7 @@ class AnnotatePanel(Panel):
         box = canvas_rect_to_box(tuple(uv_min), tuple(uv_max), v.view, v.letterbox)
         if box is None:
             return
-        v.guarded("Box not saved")(self.set_box)(box)
+        writes(v, "Box not saved")(self.set_box)(box)
 
     def _on_shift_click(self, uv) -> None:
         v = self.view
@@ -328,7 +348,7 @@ class AnnotatePanel(Panel):
         x0, x1 = sorted((ox, x))
         y0, y1 = sorted((oy, y))
         if x1 - x0 >= 1 and y1 - y0 >= 1:
-            v.guarded("Box not saved")(self.set_box)(BoxXYWH(x0, y0, x1 - x0, y1 - y0))
+            writes(v, "Box not saved")(self.set_box)(BoxXYWH(x0, y0, x1 - x0, y1 - y0))
 
     # -- actions ----------------------------------------------------------------------------
     def _gt(self):
@@ -466,17 +486,17 @@ class PropagatePanel(Panel):
             self.start()
 
         @self.actions.on_click
-        @view.guarded("Not saved")
+        @writes(view, "Not saved")
         def _(ev) -> None:
             self.accept() if ev.target.value == "Accept" else self.discard()
 
         view.add_overlay(ProposalLayer(self))
-        for label, key, mod, fn in (
-            ("Propagate", "P", None, self.start),
-            ("Accept proposals up to this frame", "C", None, lambda: self.accept(self.view.index)),
+        for label, key, mod, fn, guard in (
+            ("Propagate", "P", None, self.start, view.guarded),
+            ("Accept proposals up to this frame", "C", None, lambda: self.accept(self.view.index), partial(writes, view)),
         ):
             cmd = gui.add_command(label, hotkey=key, modifier=mod)
-            cmd.on_trigger(view.guarded(f"{label} failed")(lambda _ev, fn=fn: fn()))
+            cmd.on_trigger(guard(f"{label} failed")(lambda _ev, fn=fn: fn()))
         self._show()
 
     def start(self) -> None:
@@ -609,7 +629,7 @@ class ReviewPanel(Panel):
             self._go()
 
         @self.actions.on_click
-        @view.guarded("Not saved")
+        @writes(view, "Not saved")
         def _(ev) -> None:
             if ev.target.value == "Go":
                 self._go()
