@@ -61,6 +61,26 @@ def test_step_with_hotkeys(tab: Tab) -> None:
     tab.wait_frame(0)
 
 
+def test_step_buttons_and_play_button(tab: Tab) -> None:
+    for name, want in (("▶", 1), ("+10", 11), ("◀", 10), ("Last", 299), ("−10", 289), ("First", 0)):
+        tab.click_button(name)
+        tab.wait_frame(want)
+    tab.click_button("Play")
+    wait_for(lambda: tab.frame() >= 10, "playback advances")
+    tab.click_button("Pause")  # the same button, relabelled while playing
+
+    def paused() -> int | None:
+        f = tab.frame()
+        time.sleep(0.5)
+        return f if tab.frame() == f else None
+
+    stopped = wait_for(paused, "playback pauses")
+    assert 10 <= stopped < 299
+    tab.page.get_by_role("button", name="Play", exact=True).first.wait_for(timeout=10000)
+    tab.click_button("First")
+    tab.wait_frame(0)
+
+
 def test_draw_box_with_mouse_is_stored_in_pixels(tab: Tab, server, artifacts: Path) -> None:
     tab.press("ArrowRight")
     tab.press("ArrowRight")
