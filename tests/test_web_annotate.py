@@ -64,10 +64,24 @@ def test_plan_never_interpolates_across_absent_and_clears_stale():
     labels = [L(BoxXYWH(0, 0, 10, 10), True, False), L(None, False, False), L(None, True, False, absent=True),
               L(BoxXYWH(9, 9, 9, 9), False, True), L(BoxXYWH(30, 0, 10, 10), True, False)]
     plan = interpolation.plan(labels)
-    assert plan.set_boxes == {1: BoxXYWH(0, 0, 10, 10)} or 1 not in plan.set_boxes
-    # frame 3 lies between the absent keyframe 2 and keyframe 4: its old interpolation is stale
+    # 0..2 ends in an absent keyframe and 2..4 starts in one: nothing to interpolate on either side;
+    # frame 3's old interpolation is stale, so it is cleared
+    assert plan.set_boxes == {}
     assert plan.clear == (3,)
-    assert 1 not in plan.set_boxes  # 0..2 ends in an absent keyframe: nothing to interpolate
+
+
+def test_plan_fills_gaps_rewrites_only_what_changed_and_leaves_other_labels():
+    L = interpolation.LabelState
+    a, b = BoxXYWH(0, 0, 10, 10), BoxXYWH(40, 20, 30, 10)
+    labels = [L(a, True, False), L(None, False, False), L(BoxXYWH(20, 10, 20, 10), False, True),
+              L(None, False, False, absent=True), L(b, True, False)]
+    plan = interpolation.plan(labels)
+    # 1 is unlabelled: filled; 2 already holds the right interpolation: not rewritten; 3 is labelled
+    # absent by other means (not a keyframe): left alone
+    assert plan.set_boxes == {1: pytest.approx(BoxXYWH(10, 5, 15, 10))}
+    assert plan.clear == ()
+    moved = [*labels[:4], L(BoxXYWH(80, 20, 30, 10), True, False)]  # keyframe 4 moved: 2 follows
+    assert set(interpolation.plan(moved).set_boxes) == {1, 2}
 
 
 def test_drawn_boxes_interpolate_in_the_same_undo_step(gt, store):
