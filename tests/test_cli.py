@@ -169,3 +169,22 @@ def test_eval_human_table_names_every_metric(tmp_path, capsys):
         f"AUC       {auc:.3f}",
         "P@20      100.0 %",
     ]
+
+
+def test_track_params_file_is_applied(tmp_path, capsys):
+    couple = str(OTB_DIR / "Couple")
+    default, narrow = tmp_path / "default.txt", tmp_path / "narrow.txt"
+    params = tmp_path / "p.json"
+    params.write_text(json.dumps({"search_radius_px": 4.0}))
+    assert main(["track", couple, "--tracker", "ct", "--out", str(default)]) == 0
+    assert main(["track", couple, "--tracker", "ct", "--out", str(narrow), "--params", str(params)]) == 0
+    boxes = [np.array([[float(v) for v in line.split(",")] for line in p.read_text().splitlines()])
+             for p in (default, narrow)]
+    # CT searches candidates closer than the radius: with 4 px the box moves < 4 px a frame; the default
+    # (25 px) run moves further on Couple.
+    steps = [np.hypot(*np.diff(b[:, :2], axis=0).T).max() for b in boxes]
+    assert steps[1] < 4.0 < steps[0]
+    params.write_text(json.dumps({"n_features": 0}))
+    capsys.readouterr()
+    assert main(["track", couple, "--tracker", "ct", "--out", str(narrow), "--params", str(params)]) == 2
+    assert "n_features" in capsys.readouterr().err
