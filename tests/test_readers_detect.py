@@ -119,3 +119,18 @@ def test_rgbd_frames_decode_colour_and_depth_only(tmp_path: Path, monkeypatch: p
         assert counter.calls - before == 2
         next(frames)
         assert counter.calls - before == 4
+
+
+def test_every_shared_sequence_folder_is_covered() -> None:
+    """Each folder under the shared data opens with the reader its per-format tests check (so a sequence added
+    there without a test shows up here): OTB and the RGB-D recording open; PTB annotation sets detect as PTB."""
+    from tests.conftest import OTB_NAMES, PTB_ANNOTATIONS, SHARED_DATA
+
+    assert sorted(p.name for p in SHARED_DATA.iterdir() if p.is_dir()) == ["ptb_annotations_only", "rgbd", "sequences"]
+    assert sorted(p.name for p in OTB_DIR.iterdir() if p.is_dir()) == sorted(OTB_NAMES)
+    for name in OTB_NAMES:
+        assert open_sequence(OTB_DIR / name).format == "otb"
+    assert [p for p in (SHARED_DATA / "rgbd").iterdir() if p.is_dir()] == [UVA_RGBD]
+    assert open_sequence(UVA_RGBD).format == "uva"
+    for folder in PTB_ANNOTATIONS.iterdir():
+        assert detect_format(folder) == "ptb"
