@@ -6,7 +6,11 @@ settings (WAL, synchronous=FULL: one fsync per commit):
 * single-frame edits per second from one writer (``set_box``, each its own committed transaction);
 * frames per second through 100-frame batch edits (``apply_batch``);
 * tracker-run records per second appended in batches of 100 (``append_frames``);
-* the cost of opening the store (``quick_check`` over the whole file) at the size reached.
+* the cost of opening the store (``quick_check`` over the whole file) at the size reached;
+* with ``--writers P --threads T``: P processes of T threads each editing one session at once for
+  ``--seconds`` (each edit its own transaction, contending for SQLite's write lock, retried with
+  back-off inside the store): total edits per second, per-edit latency, and a check that every
+  acknowledged edit is in the history.
 
 The sequence reference is a synthetic in-memory sequence, so no dataset is needed.
 """
@@ -15,8 +19,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import multiprocessing
 import shutil
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -55,6 +61,72 @@ class _Detail:
     score: float
 
 
+def _writer(home: str, proc: int, n_threads: int, n_frames: int, start: float, seconds: float,
+            out: multiprocessing.Queue) -> None:
+    """One writer process: ``n_threads`` threads sharing one Store, each setting boxes on its own
+    frames (a distinct box every time, so no edit is skipped as unchanged) until ``start + seconds``."""
+    ids: list[int] = []
+    latencies: list[float] = []
+    errors: list[str] = []
+    lock = threading.Lock()
+    with Store(home) as s:
+
+        def work(t: int) -> None:
+            mine, lat = [], []
+            frame = (proc * n_threads + t) % n_frames
+            k = 0
+            while time.time() < start:
+                time.sleep(0.001)
+            try:
+                while time.time() < start + seconds:
+                    t0 = time.perf_counter()
+                    e = s.set_box("bench", frame, (proc * 1e6 + t * 1e4 + k, 1.0, 10.0, 10.0), author=f"{proc}.{t}")
+                    lat.append(time.perf_counter() - t0)
+                    mine.append(e.id)
+                    k += 1
+            except Exception as err:  # reported by the parent, which fails the run
+                errors.append(f"process {proc} thread {t}: {err}")
+            with lock:
+                ids.extend(mine)
+                latencies.extend(lat)
+
+        threads = [threading.Thread(target=work, args=(t,)) for t in range(n_threads)]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+    out.put((ids, latencies, errors))
+
+
+def _concurrent(home: Path, writers: int, n_threads: int, seconds: float, n_frames: int) -> int:
+    ctx = multiprocessing.get_context("spawn")  # fresh interpreters, like separate ctrack processes
+    out: multiprocessing.Queue = ctx.Queue()
+    with Store(home) as s:
+        rev0 = s.revision("bench")
+    start = time.time() + 2.0  # time for the spawned interpreters to import and open the store
+    procs = [ctx.Process(target=_writer, args=(str(home), p, n_threads, n_frames, start, seconds, out))
+             for p in range(writers)]
+    for p in procs:
+        p.start()
+    results = [out.get() for _ in procs]
+    for p in procs:
+        p.join()
+    ids = [i for r in results for i in r[0]]
+    lat = sorted(x for r in results for x in r[1])
+    errors = [e for r in results for e in r[2]]
+    with Store(home) as s:
+        stored = {e.id for e in s.history("bench", limit=None, with_changes=False)}
+        new_revisions = s.revision("bench") - rev0
+    lost = len(set(ids) - stored)
+    pct = (lambda q: 1e3 * lat[min(len(lat) - 1, int(q * len(lat)))]) if lat else (lambda q: float("nan"))
+    print(f"concurrent       {len(ids) / seconds:8.0f} edits/s   ({writers} processes x {n_threads} threads, "
+          f"{len(ids)} acknowledged edits in {seconds:g} s; latency p50 {pct(0.5):.1f} ms, p99 {pct(0.99):.1f} ms, "
+          f"max {pct(1.0):.1f} ms)")
+    print(f"                 {new_revisions} new revisions, {lost} acknowledged edits missing, {len(errors)} errors"
+          + (": " + "; ".join(errors[:3]) if errors else ""))
+    return 1 if lost or errors or new_revisions != len(ids) else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sessions.store.bench", description=__doc__.splitlines()[0])
     ap.add_argument("--edits", type=int, default=500, help="single-frame edits to time")
@@ -63,6 +135,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dir", type=Path, default=None, help="where to put the temporary store (default: system tmp)")
     ap.add_argument("--synchronous", choices=("full", "normal"), default="full",
                     help="SQLite sync mode to time (the store uses full; normal shows what the fsync costs)")
+    ap.add_argument("--writers", type=int, default=0,
+                    help="also time this many writer processes editing one session at once (0: skip)")
+    ap.add_argument("--threads", type=int, default=4, help="threads per writer process (with --writers)")
+    ap.add_argument("--seconds", type=float, default=10.0, help="how long the concurrent writers run (with --writers)")
     args = ap.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="ctrack-store-bench-", dir=args.dir))
     n_frames = max(1000, args.run_frames)
@@ -104,9 +180,10 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         Store(tmp).close()
         print(f"open+quick_check {time.perf_counter() - t0:8.3f} s for a {size / 1e6:.1f} MB database")
+        status = _concurrent(tmp, args.writers, args.threads, args.seconds, n_frames) if args.writers > 0 else 0
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    return 0
+    return status
 
 
 if __name__ == "__main__":
