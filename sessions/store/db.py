@@ -62,6 +62,11 @@ class Database:
         self._all_lock = threading.Lock()
         self._closed = False
         self._pid = os.getpid()
+        # One writer at a time per process: threads queue here (woken the moment the lock is free)
+        # instead of each polling SQLite's write lock with sleeps, where a waiter can keep missing the
+        # moment it is released while busy threads grab it (seconds of latency for one edit under load).
+        # Reentrant, so a nested write still fails in SQLite with a clear error rather than deadlocking.
+        self._write_lock = threading.RLock()
         self._check_header()
         self._open_and_migrate()
 
@@ -136,6 +141,7 @@ class Database:
             self._local = threading.local()
             self._all = []
             self._all_lock = threading.Lock()
+            self._write_lock = threading.RLock()
             self._pid = os.getpid()
         conn = getattr(self._local, "conn", None)
         if conn is None:
@@ -168,7 +174,8 @@ class Database:
         ``body`` may be run more than once (on a busy database), so it must only touch the database.
         Exceptions from ``body`` roll the transaction back and propagate unchanged.
         """
-        return self._transact(body, "BEGIN IMMEDIATE", what)
+        with self._write_lock:
+            return self._transact(body, "BEGIN IMMEDIATE", what)
 
     def read(self, body: Callable[[sqlite3.Connection], T], what: str = "reading") -> T:
         """Run ``body`` in one read transaction, so several SELECTs see one consistent snapshot."""
