@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import itertools
+import statistics
 from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 import pytest
 
+import tracker.vrv as vrv_module
 from tracker import registry
 from tracker.depth import DepthEnhanceParams, EqualiseRegion
 from tracker.types import BoxXYWH, run_sequence
@@ -20,7 +22,9 @@ from tracker.vrv import (
     VRVTracker,
     candidate_features,
     histograms,
+    log_likelihood,
     rank_features,
+    smoothing_matrix,
     variance_ratio,
 )
 
@@ -157,6 +161,17 @@ def test_variance_ratio_hand_cases():
     assert variance_ratio(p2, q2, 0.001, 1e-6)[0] == pytest.approx(expected)
 
 
+def test_log_likelihood_floors_at_the_default_delta():
+    """L = log(max(p, δ) / max(q, δ)) with δ = 0.001 by default: an empty bin counts as probability δ."""
+    delta = VRVParams().delta
+    assert delta == 0.001  # the issue's δ: a change of default must be deliberate
+    p = np.array([[0.5, 0.0, 0.0005, 0.25]])
+    q = np.array([[0.0, 0.5, 0.0, 0.25]])
+    expected = [np.log(0.5 / 0.001), np.log(0.001 / 0.5), 0.0, 0.0]  # 0.0005 and 0 both floor to δ
+    np.testing.assert_allclose(log_likelihood(p, q, delta)[0], expected)
+    assert np.abs(log_likelihood(p, q, delta)).max() <= np.log(1.0 / delta) + 1e-12
+
+
 def test_only_separating_feature_ranks_first():
     """Object pixels satisfy D − G + R = 300 exactly; the background is the same pixels with each
     channel shuffled independently, so every single-channel marginal is identical and only the
@@ -197,6 +212,135 @@ def test_selection_on_a_scene_is_not_degenerate():
     bins = FeatureBank(tuple(chosen), 32).all_bins(colour, grey)
     for i, j in itertools.combinations(range(len(chosen)), 2):
         assert not _functionally_dependent(bins[i], bins[j])
+
+
+def _spy(monkeypatch, name: str, calls: list):
+    """Record the arguments and result of ``tracker.vrv.<name>`` (called as a module global there)."""
+    original = getattr(vrv_module, name)
+
+    def spy(*args):
+        out = original(*args)
+        calls.append((args, out))
+        return out
+
+    monkeypatch.setattr(vrv_module, name, spy)
+
+
+def test_ring_has_about_the_box_area(monkeypatch):
+    """The ranking's background is a ring of ring_area_factor × the box's area around it (Collins)."""
+    scene = make_scene(n=1, box0=(80.0, 60.0, 30.0, 36.0))  # box and ring well inside the image
+    calls: list = []
+    _spy(monkeypatch, "class_histograms", calls)
+    for factor in (1.0, 2.0):
+        calls.clear()
+        VRVTracker(VRVParams(ring_area_factor=factor)).init(*scene.frames[0], scene.gt[0])
+        ((args, _),) = calls
+        labels = args[1]  # 1 = object pixel, 2 = ring pixel (valid pixels only), 0 = neither
+        n_obj, n_ring = int((labels == 1).sum()), int((labels == 2).sum())
+        assert n_obj > 200
+        assert n_ring / n_obj == pytest.approx(factor, rel=0.12), (factor, n_obj, n_ring)
+
+
+def test_reranks_every_k_frames_with_the_model_anchored_to_the_first_frame(monkeypatch):
+    """Re-ranking at frames 0, k, 2k, …; each ranks p = a·p_first + (1 − a)·p_now against the ring."""
+    scene = make_scene(n=30)
+    hists: list = []
+    ranked: list = []
+    _spy(monkeypatch, "class_histograms", hists)
+    _spy(monkeypatch, "rank_features", ranked)
+    params = VRVParams(rerank_every=4, anchor_weight=0.5)
+    records = list(run_sequence(VRVTracker(params), scene.frames, scene.gt[0]))
+    assert [i for i, r in enumerate(records) if r.detail.reranked] == list(range(0, 30, 4))
+    assert len(hists) == len(ranked) == 8
+    smooth = smoothing_matrix(params.bins, params.hist_smoothing_bins)
+    p_first = hists[0][1][:, 0] @ smooth
+    for (_, both), (args, _) in zip(hists, ranked, strict=True):
+        p_now, q_now = both[:, 0] @ smooth, both[:, 1] @ smooth
+        model, background = args[0], args[1]
+        np.testing.assert_allclose(model, 0.5 * p_first + 0.5 * p_now, atol=1e-12)
+        np.testing.assert_allclose(background, q_now, atol=1e-12)
+    # The anchor matters: the current object histogram does move away from the first one.
+    assert np.abs(hists[-1][1][:, 0] @ smooth - p_first).max() > 0.02
+
+
+def test_mean_shift_per_feature_from_the_prediction_fused_by_median(monkeypatch):
+    """Each frame runs one mean shift per selected feature, all started at the Kalman prediction;
+    the measurement is the per-axis median of their window centres (not the mean)."""
+    scene = make_scene(n=30)
+    trk = VRVTracker(VRVParams())
+    trk.init(*scene.frames[0], scene.gt[0])
+    calls: list = []
+    original = cv2.meanShift
+
+    def spy(image, window, criteria):
+        out = original(image, window, criteria)
+        calls.append((window, out[1]))
+        return out
+
+    monkeypatch.setattr(cv2, "meanShift", spy)
+    median_not_mean = 0
+    for i in range(1, 30):
+        calls.clear()
+        det = trk.step(*scene.frames[i]).detail
+        assert len(calls) == 5  # N = 5 features, one mean shift each
+        rows, cols = trk._search_slices(det.predicted_xy)  # the region's offset in the frame (stride 1 here)
+        ((sx, sy, ww, wh),) = {start for start, _ in calls}  # one common start window...
+        # ...centred on the prediction (to the half pixel a whole-pixel window allows).
+        assert abs(cols.start + sx + ww / 2 - det.predicted_xy[0]) <= 0.5
+        assert abs(rows.start + sy + wh / 2 - det.predicted_xy[1]) <= 0.5
+        xs = [cols.start + x + w / 2 for _, (x, _, w, _) in calls]
+        ys = [rows.start + y + h / 2 for _, (_, y, _, h) in calls]
+        assert det.position_xy == (statistics.median(xs), statistics.median(ys)), f"frame {i}"
+        median_not_mean += (statistics.fmean(xs), statistics.fmean(ys)) != det.position_xy
+    assert median_not_mean >= 5  # the features disagree often enough that median ≠ mean is exercised
+
+
+def test_invalid_pixels_never_vote(monkeypatch):
+    """Pixels with no depth reading count in no histogram and weigh 0 in every weight image: changing
+    their colour changes nothing."""
+    scene = make_scene(n=20, hole_fraction=0.2)
+    rng = np.random.default_rng(11)
+    repainted = []
+    for colour, depth in scene.frames:
+        c = colour.copy()
+        holes = depth == 0.0
+        c[holes] = rng.integers(0, 256, (int(holes.sum()), 3), dtype=np.uint8)
+        repainted.append((c, depth))
+    a = list(run_sequence(VRVTracker(VRVParams()), scene.frames, scene.gt[0]))
+    b = list(run_sequence(VRVTracker(VRVParams()), repainted, scene.gt[0]))
+    for ra, rb in zip(a, b, strict=True):
+        assert ra.box_xywh == rb.box_xywh and ra.score == rb.score
+        assert ra.detail.features == rb.detail.features and ra.detail.variance_ratios == rb.detail.variance_ratios
+    # Directly: every candidate's weight image is 0 wherever the region has no reading. A target behind
+    # its background takes the darkest grey, the bin where "no reading" (grey 0) would fall if it voted.
+    for object_depth_m in (1.5, 3.5):
+        scene = make_scene(n=2, hole_fraction=0.2, object_depth_m=object_depth_m)
+        trk = VRVTracker(VRVParams(n_selected=60))  # all 60: the depth-only and the mixed features
+        trk.init(*scene.frames[0], scene.gt[0])
+        region = trk._region(*scene.frames[1], scene.gt[1].centre, None)
+        assert (region.mask == 0).sum() > 100
+        images = trk._weight_images(region)
+        assert all(not image[region.mask == 0].any() for image in images), object_depth_m
+        assert all(image[region.mask > 0].any() for image in images)  # each one does weigh valid pixels
+
+
+def test_working_range_is_fixed_or_taken_from_the_first_frame():
+    """auto_range: the first box's median depth ± margin_m, kept for the sequence; otherwise near_m..far_m."""
+    scene = make_scene(n=4, object_depth_m=1.5)
+    trk = VRVTracker(VRVParams(enhance=DepthEnhanceParams(auto_range=True, margin_m=0.6)))
+    trk.init(*scene.frames[0], scene.gt[0])
+    near, far = trk.working_range_m
+    assert near == pytest.approx(0.9, abs=0.01) and far == pytest.approx(2.1, abs=0.01)
+    trk.step(*scene.frames[1])
+    assert trk.working_range_m == (near, far)  # fixed at init
+    fixed = VRVTracker(VRVParams(enhance=DepthEnhanceParams(auto_range=False, near_m=1.0, far_m=3.5)))
+    fixed.init(*scene.frames[0], scene.gt[0])
+    assert fixed.working_range_m == (1.0, 3.5)
+    # No reading in the first box: the fixed range is the fallback.
+    colour, depth = scene.frames[0]
+    blind = VRVTracker(VRVParams(enhance=DepthEnhanceParams(auto_range=True, near_m=0.5, far_m=4.5)))
+    blind.init(colour, np.zeros_like(depth), scene.gt[0])
+    assert blind.working_range_m == (0.5, 4.5)
 
 
 # -------------------------------------------------------------------------------------- tracking
@@ -327,7 +471,8 @@ def test_depth_histogram_is_stable_then_jumps_under_occlusion():
     assert all(h.dtype == np.float32 and h.sum() == pytest.approx(1.0) for h in hists)
     steady = [cv2.compareHist(a, b, cv2.HISTCMP_BHATTACHARYYA) for a, b in zip(hists[1:10], hists[2:11])]
     jump = cv2.compareHist(hists[10], hists[11], cv2.HISTCMP_BHATTACHARYYA)
-    assert max(steady) < 0.15 and jump > 0.5  # frozen LUT: a steady target keeps its histogram
+    # depth_hist is taken before equalisation, so a steady target keeps its histogram; the occluder's jumps.
+    assert max(steady) < 0.15 and jump > 0.5
     assert records[11].detail.target_depth_m == pytest.approx(0.8, abs=0.05)
 
 
