@@ -1,6 +1,9 @@
 """Measured reliability of the session store: SIGKILL during writes, and concurrent processes + threads.
 
-Run with ``-s`` to see the counts (kills, acknowledged edits, edits found).
+Run with ``-s`` to see the counts (kills, acknowledged edits, edits found); ``CTRACK_STORE_KILLS=200``
+runs the SIGKILL test with more kills than the default 25::
+
+    CTRACK_STORE_KILLS=200 pytest tests/test_store_reliability.py -s -k sigkill_never
 """
 
 from __future__ import annotations
@@ -122,7 +125,7 @@ def _parse_acks(text: str) -> list[tuple[int, list[int], int]]:
 @pytest.mark.slow
 def test_sigkill_never_loses_an_acknowledged_edit(home: Path) -> None:
     rng = random.Random(20261213)
-    kills = 25
+    kills = int(os.environ.get("CTRACK_STORE_KILLS", "25"))
     acked: list[tuple[int, list[int], int]] = []
     during_startup = 0
     for round_ in range(kills):
