@@ -202,3 +202,16 @@ def test_a_refused_action_is_a_notification_not_a_failed_save(panels) -> None:
     writes(view, "Not saved")(annotate.toggle_occluded)()
     assert player.saved.content == shown  # the earlier save still stands
     assert any(n[0] == "Not saved" and "no box to flag occluded" in n[1] for n in view.client.notes)
+
+
+def test_stepping_latency_is_kept_apart_from_playback_frames(view: ClientView) -> None:
+    view.set_canvas(2.0 * W, float(H))
+    stats = view.ctx.latency
+    view.goto(1)
+    view.goto(2, playback=True)
+    view.goto(3, playback=True)
+    stats.add_playback(2, 0.5)
+    assert len(stats.samples) == 1 and len(stats.play_samples) == 2
+    line = stats.report()
+    assert "over 1 inputs" in line and "playback 4.0 frames/s over 0.5 s" in line and "tick-to-image" in line
+

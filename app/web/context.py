@@ -126,14 +126,17 @@ BandSource = Callable[["ClientView", int, int], "np.ndarray | None"]
 
 @dataclass
 class LatencyStats:
-    """Server-side time from an input (key, slider, button) to the image handed to viser, ms."""
+    """Server-side time from an input (key, slider, button) to the image handed to viser, ms; and,
+    apart from it, the frames playback sent (each timed from its tick), so the input figure is the
+    stepping latency alone."""
 
     samples: deque[float] = field(default_factory=lambda: deque(maxlen=2000))
+    play_samples: deque[float] = field(default_factory=lambda: deque(maxlen=2000))
     play_frames: int = 0
     play_s: float = 0.0
 
-    def add(self, ms: float) -> None:
-        self.samples.append(ms)
+    def add(self, ms: float, *, playback: bool = False) -> None:
+        (self.play_samples if playback else self.samples).append(ms)
 
     def add_playback(self, frames: int, seconds: float) -> None:
         self.play_frames += frames
@@ -142,18 +145,22 @@ class LatencyStats:
     def report(self) -> str:
         """One line for the server log: key-to-image percentiles and the playback rate achieved."""
         s = self.summary()
-        if not s.get("n"):
+        if not s.get("n") and self.play_s <= 0:
             return "no frames sent"
         line = (f"key-to-image {s['median_ms']:.1f} ms median, {s['p95_ms']:.1f} ms p95, {s['max_ms']:.1f} ms max "
-                f"over {int(s['n'])} frames")
+                f"over {int(s['n'])} inputs" if s.get("n") else "no inputs")
         if self.play_s > 0:
             line += f"; playback {self.play_frames / self.play_s:.1f} frames/s over {self.play_s:.1f} s"
+            p = self.summary(playback=True)
+            if p.get("n"):
+                line += f" (tick-to-image {p['median_ms']:.1f} ms median, {p['p95_ms']:.1f} ms p95)"
         return line
 
-    def summary(self) -> dict[str, float]:
-        if not self.samples:
+    def summary(self, *, playback: bool = False) -> dict[str, float]:
+        samples = self.play_samples if playback else self.samples
+        if not samples:
             return {"n": 0}
-        a = np.asarray(self.samples)
+        a = np.asarray(samples)
         return {"n": float(a.size), "median_ms": float(np.median(a)), "p95_ms": float(np.percentile(a, 95)), "max_ms": float(a.max())}
 
 
@@ -342,6 +349,7 @@ class ClientView:
         self._draw_lock = threading.Lock()
         self._dirty = threading.Event()
         self._pending_t0: float | None = None
+        self._pending_playback = False  # whether _pending_t0 is a playback tick, not an input
         self._unsubs: list[Callable[[], None]] = []
         self._notify_cv = threading.Condition()
         self._notify_pending = False
@@ -349,8 +357,9 @@ class ClientView:
         self._closed = False
 
     # -- cursor ---------------------------------------------------------------------------------
-    def goto(self, index: int, *, t0: float | None = None) -> None:
-        """Move this tab's cursor (clamped) and redraw; ``t0`` is when the input arrived."""
+    def goto(self, index: int, *, t0: float | None = None, playback: bool = False) -> None:
+        """Move this tab's cursor (clamped) and redraw; ``t0`` is when the input (or, with
+        ``playback``, the playback tick) arrived."""
         n = self.ctx.n_frames
         if n == 0:
             return
@@ -359,7 +368,7 @@ class ClientView:
         self.index = new
         if self.ctx.frames is not None:
             self.ctx.frames.prefetch(new, direction)
-        self.request_redraw(t0=t0 if t0 is not None else time.perf_counter())
+        self.request_redraw(t0=t0 if t0 is not None else time.perf_counter(), playback=playback)
         self._announce_frame()
 
     def _announce_frame(self) -> None:
@@ -402,10 +411,10 @@ class ClientView:
             self.request_redraw()
 
     # -- drawing --------------------------------------------------------------------------------
-    def request_redraw(self, *, t0: float | None = None) -> None:
+    def request_redraw(self, *, t0: float | None = None, playback: bool = False) -> None:
         """Redraw now on this thread, or leave it to the redraw already running (latest state wins)."""
         if t0 is not None and self._pending_t0 is None:
-            self._pending_t0 = t0
+            self._pending_t0, self._pending_playback = t0, playback
         self._dirty.set()
         while self._dirty.is_set():
             if not self._draw_lock.acquire(blocking=False):
@@ -414,12 +423,12 @@ class ClientView:
                 if not self._dirty.is_set():
                     return
                 self._dirty.clear()
-                t0, self._pending_t0 = self._pending_t0, None
+                t0, playback, self._pending_t0 = self._pending_t0, self._pending_playback, None
                 self._redraw()
                 if t0 is not None:
                     ms = (time.perf_counter() - t0) * 1e3
                     self.last_latency_ms = ms
-                    self.ctx.latency.add(ms)
+                    self.ctx.latency.add(ms, playback=playback)
             except Exception as err:  # noqa: BLE001 - a bad frame shows as a notification
                 self.notify_error("Cannot show frame", err)
             finally:

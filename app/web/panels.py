@@ -122,7 +122,7 @@ class PlayerPanel(Panel):
         try:
             while self.playing and v.index < last:
                 due = start_index + int((time.perf_counter() - t_start) * fps) + 1
-                v.goto(min(max(due, v.index + 1), last), t0=time.perf_counter())
+                v.goto(min(max(due, v.index + 1), last), t0=time.perf_counter(), playback=True)
                 sent += 1
                 wait = t_start + (v.index - start_index) / fps - time.perf_counter()
                 if wait > 0:
