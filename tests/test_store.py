@@ -298,6 +298,20 @@ class _Detail:
     window: tuple[int, int]
 
 
+def test_software_version_names_the_commit_of_a_checkout() -> None:
+    import importlib.metadata
+    import re
+    import subprocess
+
+    from tests.conftest import REPO
+
+    v = software_version()
+    m = re.fullmatch(re.escape(importlib.metadata.version("ctrack")) + r"\+g([0-9a-f]{12})(\.dirty)?", v)
+    assert m is not None, v
+    # A real commit of this checkout (HEAD may have moved on since this process pinned it).
+    assert subprocess.run(["git", "-C", str(REPO), "cat-file", "-e", f"{m.group(1)}^{{commit}}"]).returncode == 0
+
+
 def test_record_to_json_handles_numpy_enums_tuples() -> None:
     d = _Detail(_Mode.TRACK, np.array([1.5, 2.0], np.float32), np.float32(0.25), (3, 4))
     assert json.loads(record_to_json(d)) == {"mode": "track", "x_prior": [1.5, 2.0], "score": 0.25, "window": [3, 4]}

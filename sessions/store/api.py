@@ -22,6 +22,7 @@ and fetches :meth:`Store.changes_since` to see edits without reloading.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib.metadata
 import json
 import math
@@ -31,6 +32,7 @@ import re
 import shutil
 import socket
 import sqlite3
+import subprocess
 import tarfile
 import tempfile
 import time
@@ -84,12 +86,36 @@ def default_home() -> Path:
     return Path(env) if env else Path(DEFAULT_HOME)
 
 
+@functools.cache
 def software_version() -> str:
-    """The installed ctrack package version (recorded with every run)."""
+    """What ran, recorded with every run: the ctrack package version, plus ``+g<commit>`` (and
+    ``.dirty`` with uncommitted changes to tracked files) when ctrack runs from a git checkout.
+
+    The package version alone is the same for every commit of a development tree, so two runs with
+    different code would look alike. Computed once per process, when its first :class:`Store` opens
+    (about 20 ms), so a long-running server records the checkout it started from, not whatever the
+    tree has moved on to by the time a run starts.
+    """
     try:
-        return importlib.metadata.version("ctrack")
+        version = importlib.metadata.version("ctrack")
     except importlib.metadata.PackageNotFoundError:
-        return "not-installed"
+        version = "not-installed"
+    root = Path(__file__).resolve().parents[2]
+    if not (root / ".git").exists():  # an installed copy, not a checkout: no commit to name
+        return version
+
+    def git(*argv: str) -> str | None:
+        try:
+            out = subprocess.run(["git", "-C", str(root), *argv], capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.TimeoutExpired):
+            return None
+        return out.stdout.strip() if out.returncode == 0 else None
+
+    commit = git("rev-parse", "--short=12", "HEAD")
+    if not commit or not re.fullmatch(r"[0-9a-f]{4,40}", commit):
+        return version
+    dirty = git("status", "--porcelain", "--untracked-files=no")
+    return f"{version}+g{commit}" + (".dirty" if dirty else "")
 
 
 def record_to_json(detail: Any) -> str | None:
@@ -220,6 +246,7 @@ class Store:
         self.db_path = self.home / DB_NAME
         self._opener: SequenceOpener = open_sequence or _open_with_readers
         self._db = Database(self.db_path, busy_deadline_s=busy_deadline_s, check=check)
+        software_version()  # cached: pins the version runs of this process record (see there)
 
     def close(self) -> None:
         self._db.close()
