@@ -10,7 +10,8 @@ transaction; a deferred transaction that upgrades from read to write can fail wi
 without SQLite's busy handler ever waiting. Busy/locked errors (another process or thread holds the
 lock, a WAL checkpoint or recovery is running) are retried with jittered exponential back-off up to
 ``busy_deadline_s``, and the whole transaction body is re-run, so callers never see "database is
-locked" unless the lock is held for longer than that.
+locked" unless the lock is held for longer than that. Within one process, writers take turns on a
+lock first, so only one connection per process polls SQLite's lock (see ``Database.__init__``).
 """
 
 from __future__ import annotations
