@@ -181,7 +181,7 @@ def test_saved_indicator_says_not_saved_when_the_store_write_fails(panels, monke
     annotate.xy.value = (40.0, 12.0)
     _wait(lambda: player.saved.content.startswith("**NOT SAVED**"), "not-saved indicator")
     assert "database is locked" in player.saved.content
-    assert any("Box not saved" in n[0] for n in view.client.notes)
+    _wait(lambda: any("Box not saved" in n[0] for n in view.client.notes), "the error notification")
     assert store.get_annotation("v", 3).box.x == 10  # nothing was written
     monkeypatch.undo()
     annotate.xy.value = (41.0, 12.0)
