@@ -215,3 +215,31 @@ def test_stepping_latency_is_kept_apart_from_playback_frames(view: ClientView) -
     line = stats.report()
     assert "over 1 inputs" in line and "playback 4.0 frames/s over 0.5 s" in line and "tick-to-image" in line
 
+
+def test_the_slider_following_the_cursor_never_moves_it_back(panels) -> None:
+    # on_frame sets the slider to the frame it read; a key press handled meanwhile has moved the
+    # cursor on. viser runs the slider's callback for that assignment too (no client): it must not
+    # "go" to the stale value (it did: quick presses stepped back and were lost).
+    view, player, _ = panels
+    view.goto(3)
+    view.index = 5
+    player.slider.value = 3
+    assert view.index == 5
+
+
+def test_a_step_starts_from_the_cursor_as_it_is_when_the_step_is_made(view: ClientView) -> None:
+    import threading
+    import time
+
+    view.set_canvas(2.0 * W, float(H))
+    with view._cursor_lock:  # another move is being made: the step must wait for it, then count from it
+        t = threading.Thread(target=view.step, args=(1,))
+        t.start()
+        time.sleep(0.2)
+        view.index = 6
+    t.join(5)
+    assert view.index == 7
+    view.step(-100)
+    assert view.index == 0  # clamped
+    view.step(10**9)
+    assert view.index == N - 1

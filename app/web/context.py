@@ -347,6 +347,7 @@ class ClientView:
         self._sent_entry: Any = None
         self._sent_band: Any = None
         self._draw_lock = threading.Lock()
+        self._cursor_lock = threading.Lock()
         self._dirty = threading.Event()
         self._pending_t0: float | None = None
         self._pending_playback = False  # whether _pending_t0 is a playback tick, not an input
@@ -360,12 +361,23 @@ class ClientView:
     def goto(self, index: int, *, t0: float | None = None, playback: bool = False) -> None:
         """Move this tab's cursor (clamped) and redraw; ``t0`` is when the input (or, with
         ``playback``, the playback tick) arrived."""
+        self._move(lambda _cur: index, t0, playback)
+
+    def step(self, delta: int, *, t0: float | None = None) -> None:
+        """Move the cursor by ``delta`` frames from where it is when the move is made: viser runs
+        hotkey callbacks on a thread pool, so two quick presses may run at once, and reading the
+        cursor outside the lock would turn them into one step."""
+        self._move(lambda cur: cur + delta, t0, False)
+
+    def _move(self, target: Callable[[int], int], t0: float | None, playback: bool) -> None:
         n = self.ctx.n_frames
         if n == 0:
             return
-        new = int(min(max(index, 0), n - 1))
-        direction = 1 if new >= self.index else -1
-        self.index = new
+        with self._cursor_lock:
+            old = self.index
+            new = int(min(max(target(old), 0), n - 1))
+            self.index = new
+        direction = 1 if new >= old else -1
         if self.ctx.frames is not None:
             self.ctx.frames.prefetch(new, direction)
         self.request_redraw(t0=t0 if t0 is not None else time.perf_counter(), playback=playback)
@@ -393,9 +405,6 @@ class ClientView:
                     return
                 self._notify_pending = False
             self.ctx.bus.publish(Event(Topic.FRAME_CHANGED, view=self, data=self.index))
-
-    def step(self, delta: int) -> None:
-        self.goto(self.index + delta)
 
     def add_overlay(self, layer: OverlayLayer) -> None:
         self.overlays = [o for o in self.overlays if o.name != layer.name] + [layer]

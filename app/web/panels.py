@@ -49,7 +49,7 @@ class PlayerPanel(Panel):
         @self.buttons.on_click
         @view.guarded("Cannot step")
         def _(ev) -> None:
-            view.goto(view.index + steps[ev.target.value], t0=time.perf_counter())
+            view.step(steps[ev.target.value], t0=time.perf_counter())
 
         @self.play.on_click
         @view.guarded("Cannot play")
@@ -58,7 +58,12 @@ class PlayerPanel(Panel):
 
         @self.slider.on_update
         @view.guarded("Cannot step")
-        def _(_) -> None:
+        def _(ev) -> None:
+            # Only the annotator's moves step. on_frame sets the slider to the cursor, and viser runs
+            # this callback for that assignment too (with no client); by then the cursor may have
+            # moved on (a queued key press, playback), and "going" to the stale value stepped back.
+            if ev.client is None:
+                return
             if int(self.slider.value) != view.index:
                 view.goto(int(self.slider.value), t0=time.perf_counter())
 
@@ -80,10 +85,10 @@ class PlayerPanel(Panel):
     def _hotkeys(self, gui) -> None:
         v = self.view
         table = [
-            ("Next frame", "arrowright", None, lambda: v.goto(v.index + 1, t0=time.perf_counter())),
-            ("Previous frame", "arrowleft", None, lambda: v.goto(v.index - 1, t0=time.perf_counter())),
-            ("Forward 10 frames", "arrowright", "shift", lambda: v.goto(v.index + 10, t0=time.perf_counter())),
-            ("Back 10 frames", "arrowleft", "shift", lambda: v.goto(v.index - 10, t0=time.perf_counter())),
+            ("Next frame", "arrowright", None, lambda: v.step(1, t0=time.perf_counter())),
+            ("Previous frame", "arrowleft", None, lambda: v.step(-1, t0=time.perf_counter())),
+            ("Forward 10 frames", "arrowright", "shift", lambda: v.step(10, t0=time.perf_counter())),
+            ("Back 10 frames", "arrowleft", "shift", lambda: v.step(-10, t0=time.perf_counter())),
             ("First frame", "home", None, lambda: v.goto(0, t0=time.perf_counter())),
             ("Last frame", "end", None, lambda: v.goto(v.ctx.n_frames - 1, t0=time.perf_counter())),
             ("Play / pause", "space", None, self.toggle_play),
