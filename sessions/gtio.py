@@ -305,8 +305,9 @@ def write_gt(
         foreign = sorted(t.name for t in p.parent.glob("*.tag")
                          if t.name not in ours and t.stem in OCCLUSION_TAGS + OUT_OF_VIEW_TAGS)
         if foreign:
+            which = "that file" if len(foreign) == 1 else "those files"
             notes.append(f"{', '.join(foreign)} already beside {p.name}: importing it back would also read "
-                         f"{'that file' if len(foreign) == 1 else 'those files'}; export to an empty folder for a clean round trip")
+                         f"{which}; export to an empty folder for a clean round trip")
         for tag, attr in (("occlusion", "occluded"), ("out-of-frame", "out_of_view")):
             tp = p.parent / f"{tag}.tag"
             flags = [int(bool(getattr(by_frame[i], attr))) if i in by_frame else 0 for i in frames]

@@ -945,13 +945,14 @@ class Store:
                 raise ValueError(f"session {name!r}: start frame {start_frame} out of range 0..{n - 1}")
             ps = ps_id
             if ps is not None:
-                row = c.execute("SELECT name, version, tracker, params_json FROM param_sets WHERE id = ? AND session_id = ?",
-                                (ps, sid)).fetchone()
+                row = c.execute("SELECT name, version, tracker, params_json FROM param_sets "
+                                "WHERE id = ? AND session_id = ?", (ps, sid)).fetchone()
                 if row is None:
                     raise StoreError(f"session {name!r}: no parameter set with id {ps}")
                 # Both texts come from _params_json (sorted keys), so equal parameters give equal text.
                 if row[2] != tracker or row[3] != text:
-                    what = f"is for tracker {row[2]!r}" if row[2] != tracker else "holds other parameters than the run's"
+                    what = (f"is for tracker {row[2]!r}" if row[2] != tracker
+                            else "holds other parameters than the run's")
                     raise ValueError(f"session {name!r}: parameter set {row[0]!r} version {row[1]} {what}; "
                                      "pass the set's own parameters or no parameter set")
             else:
