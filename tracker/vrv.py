@@ -74,8 +74,10 @@ and ring once every ``rerank_every`` frames. No BLAS call sits on the per-frame 
 matrix product stalled badly on a shared machine). Measure with
 ``ctrack bench --scenario book --trackers vrv`` or ``pytest tests/test_vrv_bench.py --benchmark-enable``.
 
-**No depth at the start.** If the initial box has no depth reading the features cannot be ranked;
-the tracker reports ``no_measurement`` and learns its model on the next frame that has depth there.
+**No depth at the start.** If the initial box has no depth reading the features cannot be ranked:
+``init`` reports the given box with no features, the following steps report ``no_measurement``
+(the box is the prediction) until a frame has depth at the predicted box, where the model is
+learned (that frame is still ``no_measurement``; the next ones measure).
 
 The box always exists after ``init`` (this tracker cannot tell that the target left; ``rgbd``
 decides that): when there is no measurement it is the Kalman prediction and the detail says
