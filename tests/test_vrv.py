@@ -12,7 +12,7 @@ import pytest
 
 import tracker.vrv as vrv_module
 from tracker import registry
-from tracker.depth import DepthEnhanceParams, EqualiseRegion
+from tracker.depth import DepthEnhanceParams, EqualiseRegion, box_slices, quantise_depth
 from tracker.types import BoxXYWH, run_sequence
 from tracker.vrv import (
     FeatureBank,
@@ -311,6 +311,13 @@ def test_invalid_pixels_never_vote(monkeypatch):
     for ra, rb in zip(a, b, strict=True):
         assert ra.box_xywh == rb.box_xywh and ra.score == rb.score
         assert ra.detail.features == rb.detail.features and ra.detail.variance_ratios == rb.detail.variance_ratios
+    # The reported depth histogram counts the box's readings only (20 % holes would fill its far bin).
+    near, far = DepthEnhanceParams().working_range(scene.frames[0][1], scene.gt[0])
+    for r, (_, depth) in zip(a, scene.frames, strict=True):
+        rows, cols = box_slices(r.box_xywh, depth.shape[1], depth.shape[0])
+        grey, valid = quantise_depth(depth[rows, cols], near, far)
+        expected = np.histogram(grey[valid], bins=32, range=(0, 256))[0] / valid.sum()
+        np.testing.assert_allclose(r.detail.depth_hist, expected, atol=1e-6)
     # Directly: every candidate's weight image is 0 wherever the region has no reading. A target behind
     # its background takes the darkest grey, the bin where "no reading" (grey 0) would fall if it voted.
     for object_depth_m in (1.5, 3.5):
