@@ -51,6 +51,7 @@ def test_step_with_hotkeys(tab: Tab) -> None:
     tab.wait_frame(3)
     tab.press("Shift+ArrowRight")
     tab.wait_frame(13)
+    assert "t = 0.433 s" in tab.status_text()  # the frame's timestamp (the demo runs at 30 frames/s)
     tab.press("ArrowLeft")
     tab.wait_frame(12)
     tab.press("End")
