@@ -89,8 +89,10 @@ def test_draw_box_with_mouse_is_stored_in_pixels(tab: Tab, server, artifacts: Pa
     tab.drag_box(100, 150, 300, 350)
     ann = wait_for(lambda: (a := stored(server.home, 2)) is not None and a.origin is Origin.DRAWN and a, "drawn box")
     assert ann.keyframe
+    # Within a pixel: the mouse sits on a css pixel and viser reports that pixel's centre (+0.5 css px,
+    # about +0.6 frame px here); the letterbox mapping itself adds no error.
     for got, want in zip(ann.box, (100, 150, 200, 200)):
-        assert abs(got - want) <= 3, (ann.box, "expected (100, 150, 200, 200) ±3 px")
+        assert abs(got - want) <= 1.0, (ann.box, "expected (100, 150, 200, 200) ±1 px")
     wait_for(lambda: "keyframe" in tab.status_text(), "status shows the keyframe")
     assert tab.page.get_by_text(re.compile(r"Saved \d\d:\d\d:\d\d")).first.is_visible()
     tab.shot(artifacts, "02-drawn-box")
@@ -187,7 +189,7 @@ def test_draw_box_in_the_zoom_view(tab: Tab, server, artifacts: Path) -> None:
     tab.drag_box(ax, ay, bx, by)
     ann = wait_for(lambda: (a := stored(server.home, 70)) is not None and a.origin is Origin.DRAWN and a, "box drawn in zoom")
     for got, exp in zip(ann.box, want):
-        assert abs(got - exp) <= 3, (ann.box, want, "expected ±3 frame px")
+        assert abs(got - exp) <= 1.0, (ann.box, want, "expected ±1 frame px")
     time.sleep(0.5)
     tab.shot(artifacts, "15-zoom-drawn")
     tab.press("m")
@@ -275,7 +277,7 @@ def test_adjust_with_number_fields_and_shift_click(tab: Tab, server, artifacts: 
     tab.page.keyboard.up("Shift")
     got = wait_for(lambda: (a := stored(server.home, 60)).box.w > b.w + 20 and a.box, "corner moved")
     assert abs(got.x - b.x) < 0.01 and abs(got.y - b.y) < 0.01
-    assert abs(got.x + got.w - (b.x + b.w + 30)) <= 3 and abs(got.y + got.h - (b.y + b.h + 20)) <= 3
+    assert abs(got.x + got.w - (b.x + b.w + 30)) <= 1.0 and abs(got.y + got.h - (b.y + b.h + 20)) <= 1.0
     tab.press("m")  # zoom on the box
     time.sleep(1.0)
     tab.shot(artifacts, "09-zoom")
