@@ -331,6 +331,28 @@ def test_invalid_pixels_never_vote(monkeypatch):
         assert all(image[region.mask > 0].any() for image in images)  # each one does weigh valid pixels
 
 
+@pytest.mark.parametrize("saturation", [1.0, 20.0])
+def test_weight_images_are_the_back_projected_log_likelihood(monkeypatch, saturation):
+    """Weight of a pixel = 255·min(max(L(bin), 0), L_sat)/L_sat of its bin; L_sat ≥ log(1/δ) (here 20
+    nat, capped at log(1/δ)) is Collins' weight ∝ L. No reading weighs 0."""
+    scene = make_scene(n=2)
+    ranked: list = []
+    _spy(monkeypatch, "rank_features", ranked)
+    params = VRVParams(features=FeatureSet.DEPTH, weight_saturation=saturation)
+    trk = VRVTracker(params)
+    trk.init(*scene.frames[0], scene.gt[0])
+    ((args, _),) = ranked
+    model, background = args[0], args[1]
+    sat = min(saturation, np.log(1.0 / params.delta))
+    region = trk._region(*scene.frames[1], scene.gt[1].centre, None)
+    for feature, image in zip(trk._selected, trk._weight_images(region), strict=True):
+        ll = log_likelihood(model[feature], background[feature], params.delta)
+        per_grey = np.rint(255.0 * np.clip(ll, 0.0, sat) / sat)[trk.bank.depth_luts[feature]]
+        per_grey[0] = 0
+        np.testing.assert_array_equal(image, per_grey[region.grey], err_msg=trk.candidates[feature].name)
+        assert image.max() > 0
+
+
 def test_working_range_is_fixed_or_taken_from_the_first_frame():
     """auto_range: the first box's median depth ± margin_m, kept for the sequence; otherwise near_m..far_m."""
     scene = make_scene(n=4, object_depth_m=1.5)
