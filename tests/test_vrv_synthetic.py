@@ -2,8 +2,10 @@
 
 Every frame up to the first disturbance is tracked (on book and approach, 150 frames, that is the
 whole sequence, so approach's full 3.4 → 1.0 m run is covered), on two seeds: a single seed could
-hide a failure the scene randomisation exposes. VR-V has no scale estimate of its own; like ``rgbd`` (box size ∝ 1/depth) the driver here resizes it
-from its own reported target depth, through the public ``resize``.
+hide a failure the scene randomisation exposes.
+
+VR-V has no scale estimate of its own; like ``rgbd`` (box size ∝ 1/depth) the driver here resizes
+it from its own reported target depth, through the public ``resize``.
 """
 
 from __future__ import annotations
