@@ -458,14 +458,15 @@ def test_first_frame_without_depth_defers_the_model():
 def test_reset_recentres_and_follows_the_new_target():
     second = (150.0, 110.0, 30.0, 36.0, -2.0, -1.0)
     scene = make_scene(n=30, second=second, velocity=(2.0, 1.0), box0=(15.0, 20.0, 30.0, 36.0))
-    trk = VRVTracker(VRVParams())
+    trk = VRVTracker(VRVParams(rerank_every=1000))  # no periodic re-ranking: only the reset's
     trk.init(*scene.frames[0], scene.gt[0])
     for c, d in scene.frames[1:10]:
-        trk.step(c, d)
+        assert not trk.step(c, d).detail.reranked
     b_centre = (second[0] + second[4] * 9 + 15.0, second[1] + second[5] * 9 + 18.0)
     trk.reset(b_centre)
     res = trk.step(*scene.frames[10])
     assert res.detail.predicted_xy == pytest.approx(b_centre)  # zero velocity after reset
+    assert res.detail.reranked and not res.detail.no_measurement  # the new target's model, at once
     for i in range(11, 30):
         res = trk.step(*scene.frames[i])
     b_now = (second[0] + second[4] * 29 + 15.0, second[1] + second[5] * 29 + 18.0)
