@@ -6,6 +6,8 @@ tab hands to viser, so the assertions are on the pixels that would be sent.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import cv2
 import numpy as np
 import pytest
@@ -21,11 +23,16 @@ from tracker.types import BoxXYWH
 N, W, H = 10, 320, 240  # wide enough that the "unlabelled" banner stays on the colour half
 
 
-def _depth() -> np.ndarray:
+OCCLUDED = (7, 8)  # frames where something at 0.3 m covers the top-left box region
+
+
+def _depth(i: int = 0) -> np.ndarray:
     # A left-to-right ramp over the Kinect range with a hole of no readings: both depth pictures
     # then differ from column to column, and the hole must stay black in both.
     d = np.tile(np.linspace(0.6, 4.0, W, dtype=np.float32), (H, 1))
     d[200:220, 100:140] = 0.0
+    if i in OCCLUDED:
+        d[5:35, 5:35] = 0.3
     return d
 
 
@@ -46,12 +53,13 @@ class _Client:
 
     def add_notification(self, *args, **kwargs):
         self.notes.append(args)
+        return SimpleNamespace(remove=lambda: None)  # the handle a progress notification updates
 
 
 @pytest.fixture()
 def view(tmp_path):
     img = np.full((H, W, 3), 90, np.uint8)
-    frames = (Frame(i, img, _depth(), i / 30.0, GroundTruth.box(10, 10, 20, 20)) for i in range(N))
+    frames = (Frame(i, img, _depth(i), i / 30.0, GroundTruth.box(10, 10, 20, 20)) for i in range(N))
     seq = write_sequence(tmp_path / "seq", "seq", 30.0, frames, colour_ext=".png")
     store = Store(tmp_path / "home")
     store.create_session("v", seq)  # unlabelled: the test draws its own keyframes
@@ -243,3 +251,32 @@ def test_a_step_starts_from_the_cursor_as_it_is_when_the_step_is_made(view: Clie
     assert view.index == 0  # clamped
     view.step(10**9)
     assert view.index == N - 1
+
+
+def test_review_flags_show_in_the_status_line_until_confirmed(panels) -> None:
+    from app.web.panels import ReviewPanel
+
+    view, player, _ = panels
+    review = ReviewPanel(view)
+    view.panels.append(review)
+    gt = view.ctx.gt
+    gt.set_box(0, BoxXYWH(10, 10, 20, 20), "t")  # the reference: the target's depth on frame 0
+    gt.set_box(N - 1, BoxXYWH(10, 10, 20, 20), "t")  # 1..N-2 interpolated between them
+    review.run_scan()
+    # The occluder's frames; and the box's median depth jumps onto it (7) and back off it (9).
+    kinds = sorted((i, " ".join(t.split(": ")[1].split()[:2])) for i, t in review.items)
+    assert kinds == [(7, "depth jump"), (7, "possibly occluded"), (8, "possibly occluded"), (9, "depth jump")]
+    for i in range(N):
+        view.index = i
+        player.on_frame()
+        status = player.status.content
+        assert ("Review: **possibly occluded" in status) == (i in OCCLUDED), (i, status)
+        assert ("depth jump" in status) == (i in (7, 9)), (i, status)
+    gt.set_occluded(OCCLUDED[0], True, "t")  # the annotator confirms: no longer a question
+    view.index = OCCLUDED[0]
+    player.on_frame()
+    assert "possibly occluded" not in player.status.content and ", occluded)" in player.status.content
+    review.on_session()  # another session: the flags named this one's frames
+    view.index = OCCLUDED[1]
+    player.on_frame()
+    assert "Review:" not in player.status.content and review.items == []

@@ -156,7 +156,14 @@ class PlayerPanel(Panel):
             state = f"box {_fmt_box(ann.box)} ({kind}{', occluded' if ann.occluded else ''})"
         self.status.content = (
             f"**{ctx.session_name}** — frame **{i}** / {ctx.n_frames - 1} · t = {t:.3f} s  \nGT: {state}{self._zoom_text()}"
+            f"{self._review_text(i)}"
         )
+
+    def _review_text(self, index: int) -> str:
+        """The Review tab's flags on this frame, so the annotator sees them while stepping, not only in its list."""
+        rev = next((p for p in self.view.panels if isinstance(p, ReviewPanel)), None)
+        flags = rev.flags_at(index) if rev is not None else []
+        return f"  \nReview: **{'; '.join(flags)}**" if flags else ""
 
     def _zoom_text(self) -> str:
         """Which part of the frame the zoom view shows (frame pixels), so a magnified view is not
@@ -611,12 +618,15 @@ class PropagatePanel(Panel):
 
 
 class ReviewPanel(Panel):
-    """Depth-aware help: possibly occluded frames and implausible jumps, listed for review."""
+    """Depth-aware help: possibly occluded frames and implausible jumps, listed for review (and named
+    in the Annotate tab's status line on the frames they flag)."""
 
     def __init__(self, view: ClientView) -> None:
         super().__init__(view)
         gui = view.client.gui
         self.items: list[tuple[int, str]] = []
+        self._occluded: dict[int, float] = {}  # frame -> occluder fraction, from the last scan
+        self._jumps: dict[int, list[str]] = {}
         gui.add_markdown("Frames where depth inside the box is much nearer than the target, and boxes that jump.")
         self.scan = gui.add_button("Scan session")
         self.summary = gui.add_markdown("")
@@ -673,10 +683,35 @@ class ReviewPanel(Panel):
         self.items = [(f.frame, f"frame {f.frame}: possibly occluded ({f.fraction:.0%} nearer)") for f in occl]
         self.items += [(j.frame, j.text) for j in jumps]
         self.items.sort()
+        self._occluded = {f.frame: f.fraction for f in occl}
+        self._jumps = {}
+        for j in jumps:
+            self._jumps.setdefault(j.frame, []).append(j.text.split(": ", 1)[1])
         self.summary.content = f"**{len(occl)}** possibly occluded, **{len(jumps)}** jumps."
         labels = tuple(t for _, t in self.items) or ("—",)
         self.list.options = labels
         self.list.value = labels[0]
+        player = _player(v)
+        if player is not None:
+            player.on_frame()
+
+    def flags_at(self, index: int) -> list[str]:
+        """What the last scan flagged on frame ``index``; an occlusion the annotator has since
+        confirmed (the frame is flagged occluded) is no longer a question."""
+        out = []
+        if index in self._occluded:
+            gt = self.view.ctx.gt
+            ann = gt.get(index) if gt is not None else None
+            if not (ann is not None and ann.occluded):
+                out.append(f"possibly occluded ({self._occluded[index]:.0%} of the box nearer than the target; O confirms)")
+        return out + self._jumps.get(index, [])
+
+    def on_session(self) -> None:
+        # The flags name frames of the session scanned; another session's frames are not them.
+        self.items, self._occluded, self._jumps = [], {}, {}
+        self.summary.content = ""
+        self.list.options = ("—",)
+        self.list.value = "—"
 
     def _go(self) -> None:
         for i, t in self.items:

@@ -296,7 +296,15 @@ def test_review_lists_possible_occlusions(tab: Tab, artifacts: Path) -> None:
     n_occl = int(re.search(r"(\d+) possibly occluded", summary.first.inner_text()).group(1))
     assert n_occl >= 1  # the demo's occluder passes in front of the target
     tab.shot(artifacts, "11-review")
+    tab.page.get_by_label("Flagged").click()
+    option = tab.page.get_by_role("option", name=re.compile(r"frame \d+: possibly occluded")).first
+    frame = int(re.search(r"frame (\d+):", option.inner_text()).group(1))
+    option.click()
     tab.page.get_by_role("tab", name="Annotate").click()
+    tab.wait_frame(frame)  # the list went there
+    # ... and the Annotate tab says so while the annotator is on the frame, not only the Review list.
+    wait_for(lambda: "Review: possibly occluded" in tab.status_text(), "the flag in the status line")
+    tab.shot(artifacts, "18-review-flag-in-status")
 
 
 def test_export_from_ui(tab: Tab, server) -> None:
