@@ -82,19 +82,33 @@ def test_create_from_zip_and_corrupt_zip(ctx, tmp_path):
 def test_export_writes_file_and_returns_its_bytes(ctx, fmt):
     name = sessions_ui.create_from_folder(ctx, "exp", "data/seqB", "tab-1")
     ctx.open_session(name)
-    filename, data, path = sessions_ui.export_gt(ctx, fmt)
-    assert filename.startswith("exp-") and path.read_bytes() == data and data
+    done = sessions_ui.export_gt(ctx, fmt)
+    assert done.filename.startswith("exp-") and done.data and done.notes == ()
+    if fmt == "vot":  # a folder of its own (GT + flag tags), downloaded as one zip
+        assert done.path == ctx.store.home / "exports" / "exp-vot" and done.filename == "exp-vot.zip"
+        with zipfile.ZipFile(io.BytesIO(done.data)) as zf:
+            assert sorted(zf.namelist()) == ["exp-vot/groundtruth.txt", "exp-vot/occlusion.tag", "exp-vot/out-of-frame.tag"]
+            assert zf.read("exp-vot/groundtruth.txt") == (done.path / "groundtruth.txt").read_bytes()
+    else:
+        assert done.path.read_bytes() == done.data
     if fmt == "otb":
-        first = data.decode().splitlines()[0]
+        first = done.data.decode().splitlines()[0]
         assert [float(v) for v in first.replace("\t", ",").split(",")] == [5, 6, 10, 8]  # 1-based
     with pytest.raises(ValueError, match="unknown export format"):
         sessions_ui.export_gt(ctx, "csv")
     ctx.store.set_absent(name, 2, author="t")
+    ctx.store.set_flags(name, 3, occluded=True, author="t")
     if fmt == "otb":  # the format cannot say "absent": a clear error for the notification, no file
         with pytest.raises(ValueError, match="OTB cannot hold frame 2"):
             sessions_ui.export_gt(ctx, fmt)
-    else:
-        assert sessions_ui.export_gt(ctx, fmt)[1] != data
+        return
+    again = sessions_ui.export_gt(ctx, fmt)
+    assert again.data != done.data
+    # What the format cannot hold is reported (PTB has no occlusion flag), not silently dropped.
+    assert any("flags of 1 frame(s) not written" in n for n in again.notes) == (fmt == "ptb")
+    if fmt == "vot":
+        with zipfile.ZipFile(io.BytesIO(again.data)) as zf:
+            assert zf.read("exp-vot/occlusion.tag").decode().split() == ["0", "0", "0", "1", "0", "0"]
 
 
 def test_create_synthetic_and_demo(ctx):

@@ -792,9 +792,12 @@ class SessionPanel(Panel):
         @self.export.on_click
         @view.guarded("Export failed")
         def _(_) -> None:
-            filename, data, path = sui.export_gt(ctx, str(self.fmt.value))
-            view.client.send_file_download(filename, data)
-            view.notify("Exported", f"{filename} (also saved to {path})")
+            done = sui.export_gt(ctx, str(self.fmt.value))
+            view.client.send_file_download(done.filename, done.data)
+            # What the format could not hold (e.g. OTB/PTB have no occlusion flags) is said, not dropped.
+            notes = "".join(f". Note: {n}" for n in done.notes)
+            view.notify("Exported", f"{done.filename} (also saved to {done.path}){notes}",
+                        colour="yellow" if done.notes else None, seconds=12.0 if done.notes else 3.0)
 
         self.on_session()
 

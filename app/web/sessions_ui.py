@@ -8,9 +8,12 @@ scenario written into the data directory the first time it is needed.
 
 from __future__ import annotations
 
+import io
 import re
 import shutil
 import tempfile
+import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 
 from app.web.context import AppContext
@@ -154,15 +157,37 @@ def ensure_sequence_session(store: Store, sequence: Path, name: str | None) -> s
     return name
 
 
-def export_gt(ctx: AppContext, fmt: str) -> tuple[str, bytes, Path]:
-    """Write the session's GT under ``HOME/exports/`` and return (filename, bytes, path) for download."""
+@dataclass(frozen=True)
+class Export:
+    """One export from the UI: what the browser downloads, where the server wrote it, and what the
+    format could not hold (the store exporter's notes, e.g. flags OTB/PTB have no field for)."""
+
+    filename: str
+    data: bytes
+    path: Path
+    notes: tuple[str, ...]
+
+
+def export_gt(ctx: AppContext, fmt: str) -> Export:
+    """Write the session's GT under ``HOME/exports/`` and return it for download.
+
+    VOT is a folder (``groundtruth.txt`` plus the ``occlusion.tag`` / ``out-of-frame.tag`` files that
+    hold the flags), written to ``HOME/exports/<session>-vot/`` so sessions never share tag files,
+    and downloaded as one zip; the other formats are one file each.
+    """
     if ctx.session_name is None:
         raise ValueError("no session is open")
     if fmt not in EXPORT_FORMATS:
         raise ValueError(f"unknown export format {fmt!r}; expected one of {', '.join(EXPORT_FORMATS)}")
-    ext = "json" if fmt == "json" else "txt"
-    filename = f"{ctx.session_name}-{fmt}.{ext}"
-    path = ctx.store.home / "exports" / filename
+    out = ctx.store.home / "exports"
+    stem = f"{ctx.session_name}-{fmt}"
+    path = out / stem / "groundtruth.txt" if fmt == "vot" else out / f"{stem}.{'json' if fmt == 'json' else 'txt'}"
     path.parent.mkdir(parents=True, exist_ok=True)
-    _export(ctx.store, ctx.session_name, path, fmt)
-    return filename, path.read_bytes(), path
+    report = _export(ctx.store, ctx.session_name, path, fmt)
+    if len(report.files) == 1:
+        return Export(path.name, path.read_bytes(), path, report.notes)
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+        for f in report.files:
+            zf.write(f, f"{stem}/{f.name}")
+    return Export(f"{stem}.zip", buf.getvalue(), path.parent, report.notes)

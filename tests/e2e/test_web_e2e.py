@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import re
 import time
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -317,6 +318,25 @@ def test_export_from_ui(tab: Tab, server) -> None:
     frames = {f["frame"]: f for f in json.loads(out.read_text())["frames"]}
     assert frames[40]["box"] is None  # marked absent in the two-tabs test
     assert frames[41]["origin"] == "drawn" and frames[22]["origin"] == "proposed-accepted"
+    # VOT: its own folder (GT + flag tags), downloaded as one zip.
+    tab.page.get_by_label("Format").click()
+    tab.page.get_by_role("option", name="vot", exact=True).click()
+    tab.click_button("Export")
+    # viser offers the file as a link in a notification; following it is the browser's download.
+    with tab.page.expect_download(timeout=20000) as dl:
+        tab.page.get_by_role("link", name=re.compile(r"demo-vot\.zip")).first.click()
+    assert dl.value.suggested_filename == "demo-vot.zip"
+    with zipfile.ZipFile(dl.value.path()) as zf:
+        assert sorted(zf.namelist()) == ["demo-vot/groundtruth.txt", "demo-vot/occlusion.tag", "demo-vot/out-of-frame.tag"]
+        lines = zf.read("demo-vot/groundtruth.txt").decode().splitlines()
+    assert len(lines) == 300 and "nan" in lines[40]  # frame 40 was marked absent
+    assert (server.home / "exports" / "demo-vot" / "groundtruth.txt").read_text().splitlines() == lines
+    # OTB cannot say "absent" (frame 3 was marked absent): refused with the reason, nothing written.
+    tab.page.get_by_label("Format").click()
+    tab.page.get_by_role("option", name="otb", exact=True).click()
+    tab.click_button("Export")
+    tab.page.get_by_text(re.compile(r"OTB cannot hold frame \d+")).first.wait_for(timeout=10000)
+    assert not (server.home / "exports" / "demo-otb.txt").exists()
     tab.page.get_by_role("tab", name="Annotate").click()
 
 
