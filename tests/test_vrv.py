@@ -455,6 +455,19 @@ def test_first_frame_without_depth_defers_the_model():
     assert centre_errors(records, scene.gt).max() < 3.0
 
 
+@pytest.mark.parametrize("features", [FeatureSet.DEPTH, FeatureSet.RGBD])
+def test_frozen_equalisation_is_learned_on_the_first_frame_with_depth(features):
+    # A frozen LUT learned from a depthless first frame would map every later reading to grey 0.
+    scene = make_scene(n=20, velocity=(0.0, 0.0))
+    frames = list(scene.frames)
+    frames[0] = (frames[0][0], np.zeros_like(frames[0][1]))
+    p = VRVParams(features=features, enhance=DepthEnhanceParams(freeze_lut=True))
+    records = list(run_sequence(VRVTracker(p), frames, scene.gt[0]))
+    assert records[1].detail.reranked  # the model (and the LUT) from frame 1, measured from frame 2 on
+    assert not any(r.detail.no_measurement for r in records[2:])
+    assert centre_errors(records, scene.gt).max() < 3.0
+
+
 def test_reset_recentres_and_follows_the_new_target():
     second = (150.0, 110.0, 30.0, 36.0, -2.0, -1.0)
     scene = make_scene(n=30, second=second, velocity=(2.0, 1.0), box0=(15.0, 20.0, 30.0, 36.0))

@@ -511,6 +511,7 @@ class VRVTracker(Tracker):
         self._selected: tuple[int, ...] = ()
         self._vr: tuple[float, ...] = ()
         self._rank_due = True
+        self._lut: np.ndarray | None = None
         if self.params.enhance.freeze_lut:
             self._learn_lut(depth, box.centre)
         full = self._full_enhanced(depth)
@@ -527,6 +528,8 @@ class VRVTracker(Tracker):
             raise ValueError(f"vrv: depth image changed size from {self._shape} to {depth.shape}")
         self._since_rank += 1
         predicted = self._keep_in_image(self._kf.predict())
+        if self.params.enhance.freeze_lut and self._lut is None:
+            self._learn_lut(depth, predicted)
         full = self._full_enhanced(depth)
         region = self._region(colour_bgr, depth, predicted, full)
         measured, score = self._measure(region, predicted)
@@ -590,11 +593,12 @@ class VRVTracker(Tracker):
         return (cx, cy)
 
     def _learn_lut(self, depth: np.ndarray, centre: tuple[float, float]) -> None:
-        """The frozen equalisation LUT, from the first frame's search region or whole frame."""
+        """The frozen equalisation LUT, from the search region (or whole frame) of the first frame with a
+        reading there: a LUT learned from no readings would map every later reading to grey 0."""
         levels = self.params.enhance.levels
         where = depth if self.params.enhance.equalise_region is EqualiseRegion.FRAME else depth[self._search_slices(centre)]
         fine, mask = fine_levels_masked(where, *self._range, levels)
-        self._lut = lut_masked(fine, mask, levels)
+        self._lut = lut_masked(fine, mask, levels) if mask.any() else None
 
     def _full_enhanced(self, depth: np.ndarray) -> np.ndarray | None:
         """The whole frame's enhanced grey, when it is re-equalised every frame (FRAME and not frozen)."""
@@ -624,7 +628,7 @@ class VRVTracker(Tracker):
         fine, mask = fine_levels_masked(depth[sub], *self._range, levels)
         if full is not None:
             grey = np.ascontiguousarray(full[sub])
-        elif self.params.enhance.freeze_lut:
+        elif self.params.enhance.freeze_lut and self._lut is not None:
             grey = apply_lut(fine, mask, self._lut)
         else:
             grey = equalise_masked(fine, mask, levels)
