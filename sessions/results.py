@@ -14,6 +14,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from sessions.errors import DatasetError
+from sessions.readers._common import read_text_lines
 from tracker.types import BoxXYWH
 
 _SPLIT = re.compile(r"[,\t ]+")
@@ -52,7 +53,7 @@ def read_results(path: Path, origin: int, n_frames: int | None = None) -> list[B
     if not path.is_file():
         raise DatasetError(path, "results file not found")
     boxes: list[BoxXYWH | None] = []
-    for lineno, raw in enumerate(path.read_text().splitlines(), start=1):
+    for lineno, raw in enumerate(read_text_lines(path), start=1):
         line = raw.strip()
         if not line:
             continue

@@ -106,3 +106,10 @@ def test_results_line_count_checked(tmp_path):
     p.write_text("1,1,2,2\n")
     with pytest.raises(DatasetError, match="expected 3 result lines"):
         read_results(p, origin=0, n_frames=3)
+
+
+def test_results_file_that_is_not_text_names_the_file(tmp_path):
+    p = tmp_path / "binary.txt"
+    p.write_bytes(b"1,2,3,4\n\xff\xfe\x00garbage\n")
+    with pytest.raises(DatasetError, match=r"binary\.txt.*not UTF-8"):
+        read_results(p, origin=0)
