@@ -87,7 +87,8 @@ def test_export_writes_file_and_returns_its_bytes(ctx, fmt):
     if fmt == "vot":  # a folder of its own (GT + flag tags), downloaded as one zip
         assert done.path == ctx.store.home / "exports" / "exp-vot" and done.filename == "exp-vot.zip"
         with zipfile.ZipFile(io.BytesIO(done.data)) as zf:
-            assert sorted(zf.namelist()) == ["exp-vot/groundtruth.txt", "exp-vot/occlusion.tag", "exp-vot/out-of-frame.tag"]
+            members = ("groundtruth.txt", "occlusion.tag", "out-of-frame.tag")
+            assert sorted(zf.namelist()) == [f"exp-vot/{n}" for n in members]
             assert zf.read("exp-vot/groundtruth.txt") == (done.path / "groundtruth.txt").read_bytes()
     else:
         assert done.path.read_bytes() == done.data

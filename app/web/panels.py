@@ -505,7 +505,8 @@ class PropagatePanel(Panel):
         view.add_overlay(ProposalLayer(self))
         for label, key, mod, fn, guard in (
             ("Propagate", "P", None, self.start, view.guarded),
-            ("Accept proposals up to this frame", "C", None, lambda: self.accept(self.view.index), partial(writes, view)),
+            ("Accept proposals up to this frame", "C", None, lambda: self.accept(self.view.index),
+             partial(writes, view)),
         ):
             cmd = gui.add_command(label, hotkey=key, modifier=mod)
             cmd.on_trigger(guard(f"{label} failed")(lambda _ev, fn=fn: fn()))
@@ -703,7 +704,8 @@ class ReviewPanel(Panel):
             gt = self.view.ctx.gt
             ann = gt.get(index) if gt is not None else None
             if not (ann is not None and ann.occluded):
-                out.append(f"possibly occluded ({self._occluded[index]:.0%} of the box nearer than the target; O confirms)")
+                share = f"{self._occluded[index]:.0%}"
+                out.append(f"possibly occluded ({share} of the box nearer than the target; O confirms)")
         return out + self._jumps.get(index, [])
 
     def on_session(self) -> None:

@@ -327,7 +327,8 @@ def test_export_from_ui(tab: Tab, server) -> None:
         tab.page.get_by_role("link", name=re.compile(r"demo-vot\.zip")).first.click()
     assert dl.value.suggested_filename == "demo-vot.zip"
     with zipfile.ZipFile(dl.value.path()) as zf:
-        assert sorted(zf.namelist()) == ["demo-vot/groundtruth.txt", "demo-vot/occlusion.tag", "demo-vot/out-of-frame.tag"]
+        members = ("groundtruth.txt", "occlusion.tag", "out-of-frame.tag")
+        assert sorted(zf.namelist()) == [f"demo-vot/{n}" for n in members]
         lines = zf.read("demo-vot/groundtruth.txt").decode().splitlines()
     assert len(lines) == 300 and "nan" in lines[40]  # frame 40 was marked absent
     assert (server.home / "exports" / "demo-vot" / "groundtruth.txt").read_text().splitlines() == lines

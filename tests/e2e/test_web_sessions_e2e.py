@@ -99,13 +99,15 @@ def test_sequence_flag_and_zip_upload(browser, start_server, tmp_path, artifacts
         frames.press("Enter")
         tab.blur()
         tab.click_button("Create synthetic")
-        wait_for(lambda: tab.status_text().startswith("note-0 — frame 0 / 29"), "the synthetic session opens", timeout_s=60)
+        wait_for(lambda: tab.status_text().startswith("note-0 — frame 0 / 29"), "the synthetic session opens",
+                 timeout_s=60)
         with Store(home) as s:
             assert s.open_sequence("note-0").has_depth and len(s.annotations("note-0")) == 30  # its exact GT
         tab.page.get_by_label("Session", exact=True).click()
         tab.page.get_by_role("option", name="walk", exact=True).click()
         tab.click_button("Open session")
-        wait_for(lambda: tab.status_text().startswith("walk — frame 0 / 11"), "the picked session opens", timeout_s=30)
+        wait_for(lambda: tab.status_text().startswith("walk — frame 0 / 11"), "the picked session opens",
+                 timeout_s=30)
         tab.close()
     finally:
         srv.stop()
