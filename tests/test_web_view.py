@@ -280,3 +280,20 @@ def test_review_flags_show_in_the_status_line_until_confirmed(panels) -> None:
     view.index = OCCLUDED[1]
     player.on_frame()
     assert "Review:" not in player.status.content and review.items == []
+
+
+def test_the_feedback_jump_slider_following_the_cursor_never_moves_it_back(panels) -> None:
+    # The Feedback tab's "Jump to frame" slider follows the cursor the same way (set on every frame).
+    from app.tuning.extension import TUNING_KEY, FeedbackPanel
+    from app.tuning.state import TuningState
+
+    view, _, _ = panels
+    state = TuningState(view.ctx)
+    view.ctx.on_close(state.close)
+    view.ctx.extras[TUNING_KEY] = state
+    feedback = FeedbackPanel(view)
+    view.panels.append(feedback)
+    view.goto(3)
+    view.index = 5
+    feedback.jump.value = 3
+    assert view.index == 5

@@ -505,9 +505,13 @@ class FeedbackPanel(Panel):
         self._cell_key: tuple[Any, ...] | None = None
 
         @self.jump.on_update
-        def _(_: Any) -> None:
+        def _(ev: Any) -> None:
             if self.viewer:
                 return  # viewers follow the presenter; their slider is display-only
+            # _frame_widgets sets this slider to the cursor and viser echoes that assignment here with
+            # no client; the cursor may have moved on by then, and going to the stale value steps back.
+            if ev.client is None:
+                return
             if int(self.jump.value) != view.index:
                 view.goto(int(self.jump.value), t0=time.perf_counter())
 
