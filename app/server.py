@@ -167,6 +167,9 @@ def serve(config: ServeConfig, args: argparse.Namespace | None = None, *, block:
     server = Server(config, args)
     url = getattr(args, "display_url", None) or server.url
     print(f"ctrack serve: session {server.ctx.session_name!r} at {url}  (data: {config.home})", flush=True)
+    for problem in server.ctx.sequence_problems:
+        print(f"ctrack serve: warning: sequence changed since session {server.ctx.session_name!r} was made: {problem}",
+              file=sys.stderr, flush=True)
     if server.rerun_url is not None:
         # After the viser line, which scripts take as "the" URL; worded so it cannot be mistaken for it.
         print(f"ctrack serve: rerun viewer at {server.rerun_url}  (each completed run streams to it)", flush=True)

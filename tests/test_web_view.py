@@ -297,3 +297,20 @@ def test_the_feedback_jump_slider_following_the_cursor_never_moves_it_back(panel
     view.index = 5
     feedback.jump.value = 3
     assert view.index == 5
+
+
+def test_a_session_whose_folder_changed_says_so_when_opened(panels) -> None:
+    # Same frame count and size (so the store opens it), other pixels: the boxes may be off the target.
+    from app.web.panels import SessionPanel
+
+    view, _, _ = panels
+    ctx = view.ctx
+    assert ctx.sequence_problems == ()
+    for png in sorted((ctx.sequence.path / "colour").glob("*.png")):
+        cv2.imwrite(str(png), np.full((H, W, 3), 200, np.uint8))
+    ctx.open_session("v")
+    assert ctx.sequence_problems and all("differ" in p for p in ctx.sequence_problems)
+    session = SessionPanel(view)
+    view.panels.append(session)
+    assert "Sequence changed since this session was made" in session.current.content
+    assert any(n[0] == "Sequence changed" for n in view.client.notes)

@@ -190,6 +190,9 @@ class AppContext:
         self.sequence: Sequence | None = None
         self.frames: FrameCache | None = None
         self.gt: SessionGT | None = None
+        # What differs between the session's sequence folder and its stored fingerprint (pixels changed
+        # at the same size: the store refuses a changed frame count or size outright), one line each.
+        self.sequence_problems: tuple[str, ...] = ()
         self._lock = threading.RLock()
         self._poll_stop = threading.Event()
         self._poller: threading.Thread | None = None
@@ -205,8 +208,10 @@ class AppContext:
             frames = FrameCache(sequence, enhance=enhance_function())
             gt = SessionGT(StoreGT(self.store, name), len(sequence))
             gt.refresh()
+            report = self.store.verify_sequence(name)
             old = self.frames
             self.session_name, self.sequence, self.frames, self.gt = name, sequence, frames, gt
+            self.sequence_problems = () if report.ok else report.problems
             if old is not None:
                 old.close()
         self.bus.publish(Event(Topic.SESSION_CHANGED, data=name))

@@ -816,6 +816,11 @@ class SessionPanel(Panel):
         seq = ctx.sequence
         where = f"`{seq.path}`" if seq is not None else "—"
         self.current.content = f"Session **{ctx.session_name or '—'}** · {ctx.n_frames} frames · {where}"
+        if ctx.sequence_problems:
+            # The folder was edited since the session was made: the boxes may no longer sit on the target.
+            said = "; ".join(ctx.sequence_problems)
+            self.current.content += f"\n\n**Sequence changed since this session was made:** {said}"
+            self.view.notify("Sequence changed", f"{ctx.session_name}: {said}", colour="yellow", seconds=12.0)
 
 
 def _register() -> None:
