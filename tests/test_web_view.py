@@ -314,3 +314,28 @@ def test_a_session_whose_folder_changed_says_so_when_opened(panels) -> None:
     view.panels.append(session)
     assert "Sequence changed since this session was made" in session.current.content
     assert any(n[0] == "Sequence changed" for n in view.client.notes)
+
+
+def test_the_help_tab_shows_static_help_and_names_only_real_hotkeys(panels, monkeypatch) -> None:
+    import re
+
+    from app.web.help import HELP_FILE, HelpPanel
+    from app.web.panels import AnnotatePanel, PlayerPanel, PropagatePanel
+
+    view, _, _ = panels
+    gui = view.client.gui
+    keys: set[str] = set()
+    real_add = gui.add_command
+
+    def recording_add(label, hotkey=None, modifier=None, **kw):
+        keys.add(hotkey.upper() if modifier is None else f"{modifier}+{hotkey}".upper())
+        return real_add(label, hotkey=hotkey, modifier=modifier, **kw)
+
+    monkeypatch.setattr(gui, "add_command", recording_add)
+    for cls in (PlayerPanel, AnnotatePanel, PropagatePanel):
+        view.panels.append(cls(view))
+    page = HelpPanel(view).page.content
+    assert page == HELP_FILE.read_text(encoding="utf-8") and "#### Annotate a sequence" in page
+    letters = set(re.findall(r"\*\*([A-Z])\*\*", page))
+    assert letters >= {"A", "O", "V", "P", "C", "M"} and letters <= keys, letters - keys
+    assert {"CMD/CTRL+Z", "CMD/CTRL+SHIFT+Z", "SPACE", "HOME", "END", "DELETE"} <= keys

@@ -66,6 +66,7 @@ if TYPE_CHECKING:
 EXTENSION_MODULES: list[str] = [
     "app.web.panels",
     "app.tuning.extension",
+    "app.web.help",
 ]
 
 
