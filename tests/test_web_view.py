@@ -339,3 +339,12 @@ def test_the_help_tab_shows_static_help_and_names_only_real_hotkeys(panels, monk
     letters = set(re.findall(r"\*\*([A-Z])\*\*", page))
     assert letters >= {"A", "O", "V", "P", "C", "M"} and letters <= keys, letters - keys
     assert {"CMD/CTRL+Z", "CMD/CTRL+SHIFT+Z", "SPACE", "HOME", "END", "DELETE"} <= keys
+
+
+def test_long_sequence_paths_keep_their_end_in_the_session_header() -> None:
+    from app.web.panels import short_path
+
+    assert short_path("/data/seq") == "/data/seq"
+    long = "/srv/ctrack-data/imports/0f3a9c2e5b7d41a8/recordings/kinect_lab_2026-12-01/walk_03"
+    shown = short_path(long)
+    assert len(shown) == 44 and shown.startswith("…") and shown.endswith("kinect_lab_2026-12-01/walk_03")

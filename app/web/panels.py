@@ -814,13 +814,19 @@ class SessionPanel(Panel):
         if ctx.session_name in names:
             self.pick.value = ctx.session_name
         seq = ctx.sequence
-        where = f"`{seq.path}`" if seq is not None else "—"
+        where = f"`{short_path(str(seq.path))}`" if seq is not None else "—"
         self.current.content = f"Session **{ctx.session_name or '—'}** · {ctx.n_frames} frames · {where}"
         if ctx.sequence_problems:
             # The folder was edited since the session was made: the boxes may no longer sit on the target.
             said = "; ".join(ctx.sequence_problems)
             self.current.content += f"\n\n**Sequence changed since this session was made:** {said}"
             self.view.notify("Sequence changed", f"{ctx.session_name}: {said}", colour="yellow", seconds=12.0)
+
+
+def short_path(path: str, keep: int = 44) -> str:
+    """A long path as its last ``keep`` characters after an ellipsis: the panel is narrow, and the
+    end of a path (the sequence folder's own name) is the part that tells sessions apart."""
+    return path if len(path) <= keep else "…" + path[-(keep - 1):]
 
 
 def _register() -> None:
