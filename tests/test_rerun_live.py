@@ -118,6 +118,7 @@ def test_default_serve_prints_one_url_line_and_never_imports_rerun(demo_home, mo
         _wait(lambda: any(ln.rstrip().endswith("app.server") for ln in server.errors), "import log")
         time.sleep(1.0)
         assert [ln for ln in server.output if "http://" in ln] == [server.output[0]]
+        assert server.output[0].rstrip().endswith(f"(data: {demo_home})")  # where the sessions live
         modules = _imported_modules(server.errors)
         assert "viser" in modules and "app" in modules  # the log is complete enough to say
         assert not {"rerun", "rerun_bindings", "rerun_cli"} & modules
