@@ -348,3 +348,18 @@ def test_long_sequence_paths_keep_their_end_in_the_session_header() -> None:
     long = "/srv/ctrack-data/imports/0f3a9c2e5b7d41a8/recordings/kinect_lab_2026-12-01/walk_03"
     shown = short_path(long)
     assert len(shown) == 44 and shown.startswith("…") and shown.endswith("kinect_lab_2026-12-01/walk_03")
+
+
+def test_zoom_on_a_frame_still_to_be_drawn_centres_on_the_nearest_labelled_box(view: ClientView) -> None:
+    gt = view.ctx.gt
+    view.goto(0)
+    assert view.zoom_target() is None  # nothing labelled yet: the zoom has nothing to centre on
+    gt.set_box(2, BoxXYWH(10, 10, 20, 20), "t")
+    gt.set_box(9, BoxXYWH(40, 30, 20, 20), "t")
+    gt.set_absent(8, "t")
+    view.goto(0)
+    assert view.zoom_target() == BoxXYWH(10, 10, 20, 20)
+    view.goto(7)  # frame 8 is absent, 9 is labelled: 9 is nearer than 2
+    assert view.zoom_target() == BoxXYWH(40, 30, 20, 20)
+    view.goto(9)
+    assert view.zoom_target() == BoxXYWH(40, 30, 20, 20)

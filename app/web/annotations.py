@@ -97,6 +97,14 @@ class SessionGT:
                 self._first_box = (self._rev, min(frames) if frames else None)
             return self._first_box[1]
 
+    def nearest_box(self, frame: int) -> BoxXYWH | None:
+        """The box of the labelled frame nearest to ``frame`` (the earlier one on a tie), or None."""
+        with self._lock:
+            if self._rev < 0:
+                self.refresh()
+            best = min(((abs(i - frame), i) for i, a in self._ann.items() if a.box is not None), default=None)
+            return self._ann[best[1]].box if best is not None else None
+
     def boxes(self) -> list[BoxXYWH | None]:
         """Per frame: the labelled box, or None (absent or unlabelled)."""
         ann = self.all()

@@ -463,11 +463,14 @@ class ClientView:
         return render.View.full(width, height)
 
     def zoom_target(self):
-        """The box the zoom view centres on: this frame's GT, else the last zoom target."""
+        """The box the zoom view centres on: this frame's GT, else the nearest labelled frame's box
+        (so zooming works on a frame still to be drawn), else the last zoom target."""
         gt = self.ctx.gt
-        ann = gt.get(self.index) if gt is not None else None
-        if ann is not None and ann.box is not None:
-            self._zoom_box = ann.box
+        if gt is not None:
+            ann = gt.get(self.index)
+            box = ann.box if ann is not None and ann.box is not None else gt.nearest_box(self.index)
+            if box is not None:
+                self._zoom_box = box
         return self._zoom_box
 
     def state_banner(self, index: int) -> tuple[str, tuple[int, int, int]] | None:
