@@ -34,10 +34,21 @@ def test_speed_probe_is_the_speed_target_setting():
     assert set(np.unique(patch)) <= {0, 255}  # the block texture sits exactly at the GT box
 
 
-def test_bench_json_reports_ratios_to_mil_and_sweeps(capsys):
+def test_bench_json_reports_ratios_to_mil_and_sweeps(capsys, monkeypatch):
+    import app.commands.bench as bench_cmd
+
+    measured = []  # what the progress bar is handed: one item per measurement
+
+    def recording_progress(iterable, **kwargs):
+        items = list(iterable)
+        measured.append((kwargs["desc"], len(items)))
+        return items
+
+    monkeypatch.setattr(bench_cmd, "_progress", recording_progress)
     code = main(["bench", "--trackers", "ct,mil", "--runs", "1", "--frames", "4", "--sweep", "--json"])
     assert code == 0
     out = json.loads(capsys.readouterr().out)
+    assert measured == [("bench", len(out["rows"]))]
     assert out["image_wh"] == [640, 480] and out["frames"] == 4 and out["cv2_threads"] == 1
     rows = {(r["tracker"], r["setting"]): r for r in out["rows"]}
     mil = rows[("mil", "")]

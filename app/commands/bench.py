@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from app.commands.table import _parse_assignments
-from app.running import FrameCache, load_params, open_sequence_arg, track
+from app.running import FrameCache, _progress, load_params, open_sequence_arg, track
 from sessions.frames import GroundTruth, Sequence
 from tracker import registry
 from tracker.params import replace_path, to_dict
@@ -163,28 +163,24 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     start, _ = seq.first_box()
     stop = min(len(seq), start + args.frames)
     cache = FrameCache(seq, start=start, stop=stop, max_bytes=None)  # every frame decoded first: timing excludes decoding
-    cache.load()
+    cache.load(progress=True)
 
     rows: list[SpeedRow] = []
     base: dict[str, Any] = {
         t: load_params(t, Path(params_files[t]) if t in params_files else None, presets.get(t, "default")) for t in trackers
     }
-    for t in trackers:
-        excl, cpu = _time_runs(seq, cache, t, base[t], args.runs)
-        incl = _time_with_decoding(seq, start, stop, t, base[t], args.runs)
-        rows.append(SpeedRow(t, "", statistics.median(excl), statistics.median(incl), statistics.median(cpu),
-                             tuple(excl), None))
+    # (tracker, setting, params): the preset rows first, then the sweeps. Progress advances between
+    # measurements only, so it never runs inside a timed loop.
+    jobs: list[tuple[str, str, Any]] = [(t, "", base[t]) for t in trackers]
     if args.sweep:
-        for t in trackers:
-            if t not in _SWEEP_FIELDS:
-                continue
+        for t in (t for t in trackers if t in _SWEEP_FIELDS):
             radius_field, m_field = _SWEEP_FIELDS[t]
             points = [(radius_field, r) for r in SWEEP_RADII] + [(m_field, m) for m in SWEEP_FEATURES]
-            for field_name, value in points:
-                p = replace_path(base[t], field_name, value)
-                excl, cpu = _time_runs(seq, cache, t, p, args.runs)
-                rows.append(SpeedRow(t, f"{field_name}={value:g}", statistics.median(excl), None,
-                                     statistics.median(cpu), tuple(excl), None))
+            jobs += [(t, f"{f}={v:g}", replace_path(base[t], f, v)) for f, v in points]
+    for t, setting, p in _progress(jobs, desc="bench"):
+        excl, cpu = _time_runs(seq, cache, t, p, args.runs)
+        incl = None if setting else statistics.median(_time_with_decoding(seq, start, stop, t, p, args.runs))
+        rows.append(SpeedRow(t, setting, statistics.median(excl), incl, statistics.median(cpu), tuple(excl), None))
     mil = next((r.fps_excl for r in rows if r.tracker == "mil" and r.setting == ""), None)
     if mil:
         rows = [SpeedRow(**{**asdict(r), "ratio_to_mil": r.fps_excl / mil}) for r in rows]
