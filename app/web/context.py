@@ -204,12 +204,12 @@ class AppContext:
         """Make ``name`` the current session (reads its sequence in place) and tell every tab."""
         from app.web.storegt import StoreGT, open_session_sequence, enhance_function
 
+        report = self.store.verify_sequence(name)  # decodes a few frames: outside the lock tabs draw under
         with self._lock:
             sequence = open_session_sequence(self.store, name)
             frames = FrameCache(sequence, enhance=enhance_function())
             gt = SessionGT(StoreGT(self.store, name), len(sequence))
             gt.refresh()
-            report = self.store.verify_sequence(name)
             old = self.frames
             self.session_name, self.sequence, self.frames, self.gt = name, sequence, frames, gt
             self.sequence_problems = () if report.ok else report.problems
