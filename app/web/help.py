@@ -1,4 +1,4 @@
-"""The Help tab: how to annotate and tune, from ``static/help.md`` (prose kept out of the code)."""
+"""The help tab ("?"): how to annotate and tune, from ``static/help.md`` (prose kept out of the code)."""
 
 from __future__ import annotations
 
@@ -24,4 +24,4 @@ class HelpPanel(Panel):
 
 
 if all(p.name != "help" for p in PANELS):
-    PANELS.append(PanelSpec("help", "Help", 90, HelpPanel))
+    PANELS.append(PanelSpec("help", "?", 90, HelpPanel))  # "?": a sixth word-sized tab wraps the tab row
