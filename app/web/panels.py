@@ -687,7 +687,7 @@ class ReviewPanel(Panel):
         self._occluded = {f.frame: f.fraction for f in occl}
         self._jumps = {}
         for j in jumps:
-            self._jumps.setdefault(j.frame, []).append(j.text.split(": ", 1)[1])
+            self._jumps.setdefault(j.frame, []).append(j.detail)
         self.summary.content = f"**{len(occl)}** possibly occluded, **{len(jumps)}** jumps."
         labels = tuple(t for _, t in self.items) or ("—",)
         self.list.options = labels
@@ -815,12 +815,13 @@ class SessionPanel(Panel):
             self.pick.value = ctx.session_name
         seq = ctx.sequence
         where = f"`{short_path(str(seq.path))}`" if seq is not None else "—"
-        self.current.content = f"Session **{ctx.session_name or '—'}** · {ctx.n_frames} frames · {where}"
+        header = f"Session **{ctx.session_name or '—'}** · {ctx.n_frames} frames · {where}"
         if ctx.sequence_problems:
             # The folder was edited since the session was made: the boxes may no longer sit on the target.
             said = "; ".join(ctx.sequence_problems)
-            self.current.content += f"\n\n**Sequence changed since this session was made:** {said}"
+            header += f"\n\n**Sequence changed since this session was made:** {said}"
             self.view.notify("Sequence changed", f"{ctx.session_name}: {said}", colour="yellow", seconds=12.0)
+        self.current.content = header  # one update to the browser, not two
 
 
 def short_path(path: str, keep: int = 44) -> str:

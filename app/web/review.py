@@ -58,9 +58,14 @@ class JumpFlag:
     value: float  # centre: diagonals; size: area ratio (>= 1); depth: metres
 
     @property
-    def text(self) -> str:
+    def detail(self) -> str:
+        """What jumped and by how much, without the frame (the status line of that frame shows it)."""
         unit = {"centre": " diag", "size": "x area", "depth": " m"}[self.what]
-        return f"frame {self.frame}: {self.what} jump {self.value:.2f}{unit} (from {self.previous})"
+        return f"{self.what} jump {self.value:.2f}{unit} (from {self.previous})"
+
+    @property
+    def text(self) -> str:
+        return f"frame {self.frame}: {self.detail}"
 
 
 def occluder_fraction(depth_m: np.ndarray, box: BoxXYWH, target_m: float, margin_m: float) -> float:
