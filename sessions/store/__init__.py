@@ -1,7 +1,8 @@
 """The session store: sessions, ground truth with undoable history, parameter sets and tracker runs.
 
-SQLite (WAL) in one file ``<home>/ctrack.db``; see :mod:`sessions.store.api` for the semantics and
-:mod:`sessions.store.schema` for the layout and migrations. Typical use::
+SQLite (WAL) in one file ``<home>/ctrack.db``. :mod:`sessions.store.api` is the facade and says which
+module holds which aggregate (sessions, annotations and history, parameter sets, runs);
+:mod:`sessions.store.schema` has the layout and migrations. Typical use::
 
     from sessions.store import Store, default_home
     with Store(default_home()) as store:
