@@ -23,6 +23,8 @@ COMMANDS = (
     "bench",
     "serve",
     "export-rrd",
+    "report",
+    "trax",
 )
 
 

@@ -9,6 +9,7 @@ command -v "$PY" >/dev/null || { echo "setup: $PY not found; ctrack needs Python
 .venv/bin/python -m pip install -q --upgrade pip
 if [ "${1:-}" = "--test" ]; then
   .venv/bin/python -m pip install -q -e '.[test]'
+  bash scripts/setup-vot.sh  # the VOT toolkit, in its own venv, for the TraX test (issue #20)
   if [ ! -x /usr/bin/chromium ]; then
     if [ "$(id -u)" = 0 ]; then
       echo "setup: installing Debian chromium for the browser tests" >&2

@@ -31,6 +31,8 @@ from sessions.readers._common import (
 )
 
 GT_FILE = "groundtruth.txt"
+DEPTH_UNITS_PER_M = 1000.0
+"""VOT-RGBD, DepthTrack and CDTB depth PNGs hold millimetres."""
 _COLOUR_EXTS = (".jpg", ".jpeg", ".png")
 
 
@@ -105,5 +107,10 @@ class VOTSequence(CheckedSequence):
     def load_depth(self, index: int) -> np.ndarray | None:
         if not self._has_depth:
             return None
-        raw = decode_depth_u16(self.path / "depth" / f"{self._stems[index]}.png", index, self.image_size)
-        return depth_units_to_m(raw, 1000.0)
+        return read_depth_png(self.path / "depth" / f"{self._stems[index]}.png", index, self.image_size)
+
+
+def read_depth_png(path: Path, frame: int, size_wh: tuple[int, int]) -> np.ndarray:
+    """A VOT-layout depth frame (16-bit PNG, mm) as float32 metres, 0.0 = no reading; the one conversion
+    the reader and ``ctrack trax`` share, so both hand a tracker the same floats."""
+    return depth_units_to_m(decode_depth_u16(path, frame, size_wh), DEPTH_UNITS_PER_M)
