@@ -25,6 +25,7 @@ COMMANDS = (
     "export-rrd",
     "report",
     "trax",
+    "record",
 )
 
 
