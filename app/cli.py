@@ -26,6 +26,7 @@ COMMANDS = (
     "report",
     "trax",
     "record",
+    "live",
 )
 
 

@@ -1,0 +1,157 @@
+"""Live tracking from ``replay:`` sources: same boxes as offline when nothing drops, never behind the camera,
+and every frame's guide message over real loopback sockets."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.cli import main
+from app.live.guide import KEYS, GuideMessage, UdpGuideReceiver, WsGuide, open_guide
+from app.live.run import LiveTracker, state_of
+from app.running import load_params
+from sessions.readers import open_sequence
+from sessions.sources import open_source
+from sessions.synthetic import make_scenario, write_scenario
+from tracker.types import BoxXYWH, StepResult
+
+FRAMES = 40
+
+
+@pytest.fixture(scope="module")
+def note(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_scenario("note", tmp_path_factory.mktemp("live") / "note", seed=1, frames=FRAMES)
+
+
+def init_box(path: Path) -> str:
+    box = open_sequence(path).ground_truth[0].box_xywh
+    return ",".join(f"{v:g}" for v in box)
+
+
+def test_live_gives_the_boxes_ctrack_track_gives_on_the_recording(note: Path, tmp_path: Path,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    box, n = init_box(note), 20
+    track_out = tmp_path / "track.txt"
+    # rgbd takes 30-130 ms a frame on a loaded machine; the camera must be slow enough that nothing drops.
+    # Under heavy load a lower rate is tried (the comparison needs a run in which nothing dropped).
+    for fps in (8, 3, 1):
+        rec, live_out = tmp_path / f"rec{fps}", tmp_path / f"live{fps}.txt"
+        assert main(["live", f"replay:{note}@{fps}", "--tracker", "rgbd", "--init", box, "--record", str(rec),
+                     "--out", str(live_out), "--frames", str(n)]) == 0
+        err = capsys.readouterr().err
+        if "(0 skipped while the tracker was busy, 0 dropped by the source)" in err:
+            break
+    else:
+        pytest.fail(f"frames dropped even at 1 fps: {err}")
+    assert f"recorded {n} of {n} frame(s)" in err and "(none dropped)" in err
+    assert err.count("live: frame ") >= 2  # one status line a second
+    assert main(["track", str(rec), "--tracker", "rgbd", "--init", box, "--out", str(track_out)]) == 0
+    live_lines = live_out.read_text().splitlines()
+    assert len(live_lines) == n and live_lines == track_out.read_text().splitlines()
+
+
+def test_a_slow_step_takes_the_newest_frame_and_counts_the_skips(note: Path) -> None:
+    seq = open_sequence(note)
+    src = open_source(f"replay:{note}@60")
+
+    def slow(*_: object) -> None:
+        time.sleep(0.08)  # a step 5x longer than the camera's frame interval
+
+    live = LiveTracker(src, "ct-kalman", load_params("ct-kalman"), seq.ground_truth[0].box_xywh, on_result=slow)
+    s = live.run()
+    ids = [r.index for r in s.records]
+    assert s.skipped > 0 and len(ids) + s.skipped == s.frames_from_source
+    assert s.frames_from_source + s.source_dropped == FRAMES
+    assert ids == sorted(set(ids)) and ids[0] == 0
+    # Never behind: each step took the frame that was newest when it started, so consecutive tracked
+    # frames are several camera frames apart, and the last frame of the stream is tracked.
+    assert max(np.diff(ids)) >= 3 and ids[-1] == FRAMES - 1
+
+
+def test_guide_stream_over_loopback_udp_carries_every_frame(note: Path) -> None:
+    seq = open_sequence(note)
+    rx = UdpGuideReceiver("udp://127.0.0.1:0")
+    guide = open_guide(rx.url)
+    live = LiveTracker(open_source(f"replay:{note}@30"), "rgbd", load_params("rgbd"), seq.ground_truth[0].box_xywh,
+                       guides=[guide])
+    s = live.run()
+    guide.close()
+    got = []
+    while (m := rx.receive(timeout_s=2.0)) is not None:
+        got.append(m)
+    rx.close()
+    assert rx.rejected == []
+    assert len(got) == len(s.records) == len(s.messages) > 0
+    assert got == [GuideMessage.from_json(m.to_json()) for m in s.messages]
+    assert [m.frame for m in got] == [r.index for r in s.records]
+    for m, r in zip(got, s.records, strict=True):
+        assert m.t == pytest.approx(r.index / 30.0, abs=1e-6)
+        assert (m.box is None) == (r.box_xywh is None)
+        assert m.state in ("tracking", "lost", "recovering") and m.latency_ms > 0 and m.floor_m is None
+    # Camera XYZ from depth: z is the target's depth where the target is tracked.
+    tracked = [m for m in got if m.state == "tracking" and m.xyz_m is not None]
+    assert len(tracked) > len(got) // 2
+    truth = make_scenario("note", seed=1, frames=FRAMES).target_depth_m
+    for m in tracked:
+        assert m.xyz_m[2] == pytest.approx(truth[m.frame], abs=0.1)
+
+
+def test_guide_message_schema_on_the_wire() -> None:
+    msg = GuideMessage(1.5, 45, "tracking", BoxXYWH(10, 20, 30, 40), (0.1, -0.2, 1.3), (0.6, 0.4), 3.25)
+    data = json.loads(msg.to_json())
+    assert tuple(data) == KEYS and data["version"] == 1
+    assert data == {"version": 1, "t": 1.5, "frame": 45, "state": "tracking", "box": [10, 20, 30, 40],
+                    "xyz_m": [0.1, -0.2, 1.3], "floor_m": [0.6, 0.4], "latency_ms": 3.25}
+    absent = json.loads(GuideMessage(2.0, 46, "lost", None, None, None, 1.0).to_json())
+    assert absent["box"] is None and absent["xyz_m"] is None and absent["floor_m"] is None
+
+
+@pytest.mark.parametrize("text, problem", [
+    ('{"version": 2}', "version 2"),
+    ("[1]", "expected a JSON object"),
+    ("not json", "not JSON"),
+    ('{"version": 1, "t": 0}', "missing frame, state, box, xyz_m, floor_m, latency_ms"),
+    ('{"version":1,"t":0,"frame":1,"state":"flying","box":null,"xyz_m":null,"floor_m":null,"latency_ms":1}', "state"),
+    ('{"version":1,"t":0,"frame":1,"state":"lost","box":[1,2],"xyz_m":null,"floor_m":null,"latency_ms":1}', "box"),
+    ('{"version":1,"t":0,"frame":1.5,"state":"lost","box":null,"xyz_m":null,"floor_m":null,"latency_ms":1}', "frame"),
+    ('{"version":1,"t":"x","frame":1,"state":"lost","box":null,"xyz_m":null,"floor_m":null,"latency_ms":1}', "t ="),
+])
+def test_guide_messages_that_are_refused(text: str, problem: str) -> None:
+    with pytest.raises(ValueError, match=problem):
+        GuideMessage.from_json(text)
+
+
+def test_ws_guide_broadcasts_to_a_browser_client() -> None:
+    from websockets.sync.client import connect
+
+    guide = WsGuide("127.0.0.1", 0)
+    try:
+        with connect(guide.url, open_timeout=10) as ws:
+            deadline = time.monotonic() + 10
+            while guide.clients == 0 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            msgs = [GuideMessage(i / 30, i, "tracking", BoxXYWH(i, 2, 3, 4), None, None, 1.0) for i in range(5)]
+            for m in msgs:
+                guide.send(m)
+            got = [GuideMessage.from_json(ws.recv(timeout=10)) for _ in msgs]
+        assert got == [GuideMessage.from_json(m.to_json()) for m in msgs]  # t is sent to the microsecond
+    finally:
+        guide.close()
+
+
+def test_state_of_results() -> None:
+    assert state_of(StepResult(BoxXYWH(1, 2, 3, 4))) == "tracking"
+    assert state_of(StepResult(None)) == "absent"
+
+
+def test_cli_live_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["live", "replay:/no/such", "--tracker", "rgbd", "--init", "1,2,3,4"]) == 2
+    assert main(["live", "realsense:", "--tracker", "rgbd", "--init", "1,2,3,4"]) == 2
+    assert main(["live", "replay:/x", "--tracker", "rgbd", "--init", "1,2,3,4", "--guide", "tcp://h:1"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 3 and all(line.startswith("ctrack live: error: ") for line in err), err
+    assert "realsense" in err[1] and "tcp://h:1" in err[2]
