@@ -57,14 +57,15 @@ def load_params(tracker_name: str, params_file: Path | None = None, preset: str 
     return spec.params_from_dict(data, preset=preset)
 
 
-def parse_box(text: str) -> BoxXYWH:
+def parse_box(text: str, what: str = "--init") -> BoxXYWH:
+    """A box written ``x,y,w,h`` (what a flag named ``what`` was given)."""
     try:
         values = [float(v) for v in text.replace(" ", "").split(",")]
     except ValueError:
-        raise ValueError(f"--init: expected x,y,w,h numbers, got {text!r}") from None
+        raise ValueError(f"{what}: expected x,y,w,h numbers, got {text!r}") from None
     if len(values) != 4:
-        raise ValueError(f"--init: expected 4 values x,y,w,h, got {len(values)}")
-    return BoxXYWH(*values).validate("--init")
+        raise ValueError(f"{what}: expected 4 values x,y,w,h, got {len(values)}")
+    return BoxXYWH(*values).validate(what)
 
 
 Frame = tuple[np.ndarray, np.ndarray | None]

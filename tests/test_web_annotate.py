@@ -7,9 +7,8 @@ import threading
 import numpy as np
 import pytest
 
-from app.web import interpolation, propagation, review
-from app.web.annotations import SessionGT
-from app.web.storegt import StoreGT
+from app.web import propagation, review
+from sessions import keyframes
 from sessions.frames import Frame, GroundTruth
 from sessions.readers import write_sequence
 from sessions.store import Store
@@ -49,21 +48,21 @@ def store(tmp_path, seq_dir):
 
 @pytest.fixture()
 def gt(store):
-    return SessionGT(StoreGT(store, "t"), N)
+    return store.annotator("t")  # what the web tool edits through (ctx.gt)
 
 
 def test_interpolate_span_is_linear():
-    got = interpolation.interpolate_span(BoxXYWH(0, 0, 10, 10), BoxXYWH(40, 20, 30, 10), 0, 4)
+    got = keyframes.interpolate_span(BoxXYWH(0, 0, 10, 10), BoxXYWH(40, 20, 30, 10), 0, 4)
     assert sorted(got) == [1, 2, 3]
     assert got[2] == pytest.approx(BoxXYWH(20, 10, 20, 10))
     assert got[1] == pytest.approx(BoxXYWH(10, 5, 15, 10))
 
 
 def test_plan_never_interpolates_across_absent_and_clears_stale():
-    L = interpolation.LabelState
+    L = keyframes.LabelState
     labels = [L(BoxXYWH(0, 0, 10, 10), True, False), L(None, False, False), L(None, True, False, absent=True),
               L(BoxXYWH(9, 9, 9, 9), False, True), L(BoxXYWH(30, 0, 10, 10), True, False)]
-    plan = interpolation.plan(labels)
+    plan = keyframes.plan(labels)
     # 0..2 ends in an absent keyframe and 2..4 starts in one: nothing to interpolate on either side;
     # frame 3's old interpolation is stale, so it is cleared
     assert plan.set_boxes == {}
@@ -71,17 +70,17 @@ def test_plan_never_interpolates_across_absent_and_clears_stale():
 
 
 def test_plan_fills_gaps_rewrites_only_what_changed_and_leaves_other_labels():
-    L = interpolation.LabelState
+    L = keyframes.LabelState
     a, b = BoxXYWH(0, 0, 10, 10), BoxXYWH(40, 20, 30, 10)
     labels = [L(a, True, False), L(None, False, False), L(BoxXYWH(20, 10, 20, 10), False, True),
               L(None, False, False, absent=True), L(b, True, False)]
-    plan = interpolation.plan(labels)
+    plan = keyframes.plan(labels)
     # 1 is unlabelled: filled; 2 already holds the right interpolation: not rewritten; 3 is labelled
     # absent by other means (not a keyframe): left alone
     assert plan.set_boxes == {1: pytest.approx(BoxXYWH(10, 5, 15, 10))}
     assert plan.clear == ()
     moved = [*labels[:4], L(BoxXYWH(80, 20, 30, 10), True, False)]  # keyframe 4 moved: 2 follows
-    assert set(interpolation.plan(moved).set_boxes) == {1, 2}
+    assert set(keyframes.plan(moved).set_boxes) == {1, 2}
 
 
 def test_drawn_boxes_interpolate_in_the_same_undo_step(gt, store):
@@ -128,8 +127,8 @@ def test_absent_splits_spans_and_delete_restores(gt):
         gt.delete(9, "a")
 
 
-def test_second_sessiongt_sees_edits_after_refresh(gt, store):
-    other = SessionGT(StoreGT(store, "t"), N)  # another tab / process on the same store
+def test_second_annotator_sees_edits_after_refresh(gt, store):
+    other = store.annotator("t")  # another tab / process on the same store
     assert other.get(5) is None
     gt.set_box(5, BoxXYWH(1, 2, 3, 4), "tab-1")
     assert other.refresh() is True

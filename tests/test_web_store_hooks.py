@@ -9,13 +9,10 @@ import sys
 import numpy as np
 import pytest
 
-from app.web.annotations import SessionGT
 from app.web.panels import undo_text
-from app.web.storegt import StoreGT
 from sessions.frames import Frame, GroundTruth
 from sessions.readers import write_sequence
 from sessions.store import RunStatus, Store
-from sessions.store.types import Label, Origin
 from tests.conftest import REPO
 from tracker.types import BoxXYWH
 
@@ -38,45 +35,40 @@ def store(tmp_path, seq_dir):
     s.close()
 
 
-def _label(x: float) -> Label:
-    return Label(BoxXYWH(x, 5, 10, 10), False, False, Origin.DRAWN, True)
-
-
-def test_write_returns_the_revision_of_its_own_edit_when_another_writer_follows(store, tmp_path, monkeypatch):
+def test_edit_returns_the_revision_of_its_own_edit_when_another_writer_follows(store, tmp_path, monkeypatch):
     other = Store(tmp_path / "home")  # another process on the same data directory
-    real = store.apply_batch
+    real = store.annotate
 
-    def apply_then_someone_else_writes(*args, **kwargs):
+    def annotate_then_someone_else_writes(*args, **kwargs):
         edit = real(*args, **kwargs)
         other.set_box("t", 5, (1, 1, 4, 4), author="other")  # lands between our edit and any re-read
         return edit
 
-    monkeypatch.setattr(store, "apply_batch", apply_then_someone_else_writes)
-    src = StoreGT(store, "t")
-    rev = src.write({2: _label(3.0)}, "box on frame 2", "tab-1")
+    monkeypatch.setattr(store, "annotate", annotate_then_someone_else_writes)
+    rev = store.annotator("t").set_box(2, BoxXYWH(3, 5, 10, 10), "tab-1")
     (mine,) = [e for e in store.history("t") if e.description == "box on frame 2"]
     assert rev == mine.revision
     assert store.revision("t") == rev + 1  # the other writer's edit came after ours
     other.close()
 
 
-def test_write_without_change_reports_the_current_revision(store):
-    src = StoreGT(store, "t")
-    rev = src.write({1: _label(2.0)}, "box", "tab-1")
-    assert src.write({1: _label(2.0)}, "same box again", "tab-1") == rev  # no edit, no new revision
+def test_edit_without_change_reports_the_current_revision(store):
+    gt = store.annotator("t")
+    rev = gt.set_box(1, BoxXYWH(2, 5, 10, 10), "tab-1")
+    assert gt.set_box(1, BoxXYWH(2, 5, 10, 10), "tab-1") == rev  # no edit, no new revision
+    assert store.revision("t") == rev
 
 
-def test_snapshot_pairs_revision_and_annotations(store):
-    src = StoreGT(store, "t")
-    src.write({0: _label(1.0)}, "a", "tab-1")
-    rev, ann = src.snapshot()
-    assert rev == store.revision("t") and set(ann) == {0} and ann[0].box.x == 1.0
-    gt = SessionGT(src, N)
+def test_refresh_pairs_revision_and_annotations(store):
+    store.set_box("t", 0, (1, 5, 10, 10), author="tab-1")
+    rev, ann = store.snapshot("t")
+    assert rev == store.revision("t") and [a.frame for a in ann] == [0] and ann[0].box.x == 1.0
+    gt = store.annotator("t")
     assert gt.revision == rev and gt.get(0).box.x == 1.0
 
 
 def test_undo_label_names_the_edit_and_its_author(store):
-    gt = SessionGT(StoreGT(store, "t"), N)
+    gt = store.annotator("t")
     assert undo_text(gt.undo_state()) == "Nothing to undo"
     gt.set_box(3, BoxXYWH(4, 4, 10, 10), "tab-7")
     assert undo_text(gt.undo_state()) == "Undo: box on frame 3 by tab-7"
@@ -86,7 +78,7 @@ def test_undo_label_names_the_edit_and_its_author(store):
 
 
 def test_first_box_frame_follows_edits(store):
-    gt = SessionGT(StoreGT(store, "t"), N)
+    gt = store.annotator("t")
     assert gt.first_box_frame() is None
     gt.set_box(4, BoxXYWH(4, 4, 10, 10), "tab-1")
     assert gt.first_box_frame() == 4

@@ -14,7 +14,7 @@ import pytest
 
 from app.web import render
 from app.web.context import AppContext, ClientView, ServeConfig
-from app.web.storegt import enhance_function
+from app.web.framecache import enhance_function
 from sessions.frames import Frame, GroundTruth
 from sessions.readers import write_sequence
 from sessions.store import Store
@@ -185,7 +185,7 @@ def test_saved_indicator_says_not_saved_when_the_store_write_fails(panels, monke
     def locked(*_args, **_kwargs):
         raise StoreError("session 'v': database is locked")
 
-    monkeypatch.setattr(store, "apply_batch", locked)
+    monkeypatch.setattr(store, "annotate", locked)
     annotate.xy.value = (40.0, 12.0)
     _wait(lambda: player.saved.content.startswith("**NOT SAVED**"), "not-saved indicator")
     assert "database is locked" in player.saved.content

@@ -1,4 +1,7 @@
-"""``ctrack session new|list|show|runs|import-gt|export-gt``: labeling sessions in the session store.
+"""``ctrack session new|list|show|runs|edit|undo|redo|import-gt|export-gt``: labeling sessions in the session store.
+
+``edit``, ``undo`` and ``redo`` are the web tool's annotation edits (:class:`sessions.annotator.Annotator`:
+a drawn box is a keyframe, the frames between keyframes are interpolated in the same undo step).
 
 The data directory is ``--home DIR``, else ``$CTRACK_HOME``, else ``./ctrack-data``; it is printed to
 stderr at start-up so stdout stays scriptable.
@@ -11,6 +14,7 @@ import sys
 from datetime import UTC, datetime
 from pathlib import Path
 
+from app.running import parse_box
 from sessions import gtio
 from sessions.errors import StoreError
 from sessions.store import RunStatus, SequenceStatus, Store, default_home, owner_is_gone
@@ -45,6 +49,23 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
     runs = ss.add_parser("runs", parents=[home], help="the tracker runs of a session with their metrics")
     runs.add_argument("name", metavar="NAME")
+
+    edit = ss.add_parser("edit", parents=[home], help="one annotation edit, as the web tool makes it (one undo step)")
+    edit.add_argument("name", metavar="NAME")
+    edit.add_argument("frame", type=int, metavar="FRAME")
+    what = edit.add_mutually_exclusive_group(required=True)
+    what.add_argument("--box", metavar="X,Y,W,H", help="draw a box (a keyframe; frames between keyframes are interpolated)")
+    what.add_argument("--absent", action="store_true", help="the target is not visible")
+    what.add_argument("--out-of-view", action="store_true", help="the target left the picture")
+    what.add_argument("--occluded", action="store_true", help="flag the frame's box occluded")
+    what.add_argument("--not-occluded", action="store_true", help="clear the occluded flag")
+    what.add_argument("--keyframe", action="store_true", help="keep the frame's label (an interpolated box) as a keyframe")
+    what.add_argument("--delete", action="store_true", help="remove the frame's label")
+    edit.add_argument("--author", default="", help="who edits (shown with the undo step)")
+    for verb in ("undo", "redo"):
+        step = ss.add_parser(verb, parents=[home], help=f"{verb} the session's last {'edit' if verb == 'undo' else 'undone edit'}")
+        step.add_argument("name", metavar="NAME")
+        step.add_argument("--author", default="", help=f"who {verb}s")
 
     imp = ss.add_parser("import-gt", parents=[home], help="import a GT file as one undoable edit")
     imp.add_argument("name", metavar="NAME")
@@ -151,6 +172,39 @@ def _runs(store: Store, args: argparse.Namespace) -> int:
     return 0
 
 
+def _edit(store: Store, args: argparse.Namespace) -> int:
+    ann = store.annotator(args.name)
+    frame, author = args.frame, args.author
+    if args.box is not None:
+        rev = ann.set_box(frame, parse_box(args.box, "--box"), author)
+    elif args.absent or args.out_of_view:
+        rev = ann.set_absent(frame, author, out_of_view=args.out_of_view)
+    elif args.occluded or args.not_occluded:
+        rev = ann.set_occluded(frame, args.occluded, author)
+    elif args.keyframe:
+        rev = ann.make_keyframe(frame, author)
+    else:
+        rev = ann.delete(frame, author)
+    print(_edit_line(args.name, store, rev))
+    return 0
+
+
+def _undo_redo(store: Store, args: argparse.Namespace) -> int:
+    ann = store.annotator(args.name)
+    step = ann.undo if args.session_command == "undo" else ann.redo
+    if not step(args.author):
+        print(f"session {args.name}: nothing to {args.session_command}")
+        return 0
+    print(_edit_line(args.name, store, ann.revision))
+    return 0
+
+
+def _edit_line(name: str, store: Store, revision: int) -> str:
+    (last,) = store.history(name, limit=1, with_changes=False)
+    mine = f"{last.description}, {last.n_frames} frame(s)" if last.revision == revision else "no change"
+    return f"session {name}: {mine} (revision {revision}, {len(store.annotations(name))} labelled frame(s))"
+
+
 def _import_gt(store: Store, args: argparse.Namespace) -> int:
     edit = gtio.import_gt(store, args.name, args.file, args.format, author=args.author, replace=args.replace)
     if edit is None:
@@ -175,6 +229,9 @@ _COMMANDS = {
     "list": _list,
     "show": _show,
     "runs": _runs,
+    "edit": _edit,
+    "undo": _undo_redo,
+    "redo": _undo_redo,
     "import-gt": _import_gt,
     "export-gt": _export_gt,
 }

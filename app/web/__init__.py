@@ -1,3 +1,4 @@
 """The ``ctrack serve`` web tool's parts: the extension point (:mod:`app.web.context`), rendering and
-pixel mapping, the frame cache, annotation logic (interpolation, propagation, review), the session
-store bindings and the part-1 panels. :mod:`app.server` wires them into a viser server."""
+pixel mapping, the frame cache, tracker propagation and the depth review, and the part-1 panels.
+Annotation edits go straight to :class:`sessions.annotator.Annotator` (``ctx.gt``); keyframe
+interpolation is :mod:`sessions.keyframes`. :mod:`app.server` wires them into a viser server."""

@@ -5,7 +5,7 @@ Layout of ``ctrack serve``::
     AppContext (per server)            ClientView (per browser tab)
       store, session name, sequence      client (viser ClientHandle), author id
       frames: FrameCache                 index (its own frame cursor), zoom, enhanced-depth toggle
-      gt: SessionGT (annotations)        letterbox/view of its canvas, redraw()
+      gt: Annotator (annotations)        letterbox/view of its canvas, redraw()
       bus: EventBus                      overlays: per-tab OverlayLayers (e.g. propagation proposals)
       overlays: shared OverlayLayers     panels: the Panel objects built for this tab
       extras: dict for extensions
@@ -51,8 +51,8 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from app.web import render
-from app.web.annotations import SessionGT
-from app.web.framecache import FrameCache
+from app.web.framecache import FrameCache, enhance_function
+from sessions.annotator import Annotator
 from sessions.frames import Sequence
 from sessions.store.types import Origin
 
@@ -190,7 +190,7 @@ class AppContext:
         self.session_name: str | None = None
         self.sequence: Sequence | None = None
         self.frames: FrameCache | None = None
-        self.gt: SessionGT | None = None
+        self.gt: Annotator | None = None
         # What differs between the session's sequence folder and its stored fingerprint (pixels changed
         # at the same size: the store refuses a changed frame count or size outright), one line each.
         self.sequence_problems: tuple[str, ...] = ()
@@ -202,13 +202,11 @@ class AppContext:
     # -- session ------------------------------------------------------------------------------
     def open_session(self, name: str) -> None:
         """Make ``name`` the current session (reads its sequence in place) and tell every tab."""
-        from app.web.storegt import StoreGT, open_session_sequence, enhance_function
-
         report = self.store.verify_sequence(name)  # decodes a few frames: outside the lock tabs draw under
         with self._lock:
-            sequence = open_session_sequence(self.store, name)
+            sequence = self.store.open_sequence(name)  # refuses a sequence whose frame count or size changed
             frames = FrameCache(sequence, enhance=enhance_function())
-            gt = SessionGT(StoreGT(self.store, name), len(sequence))
+            gt = self.store.annotator(name)
             gt.refresh()
             old = self.frames
             self.session_name, self.sequence, self.frames, self.gt = name, sequence, frames, gt

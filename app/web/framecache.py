@@ -12,10 +12,24 @@ from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from app.web.render import colourise_depth
 from sessions.frames import Sequence
+
+
+def enhance_function() -> Callable[[np.ndarray], np.ndarray]:
+    """Depth (m) -> BGR picture of the paper's enhanced depth (Figure 7c) over the default working range."""
+    from tracker.depth import DepthEnhanceParams, enhance_depth
+
+    p = DepthEnhanceParams()
+
+    def enhance(depth_m: np.ndarray) -> np.ndarray:
+        grey, _ = enhance_depth(depth_m, p.near_m, p.far_m)
+        return cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+
+    return enhance
 
 
 @dataclass

@@ -1,6 +1,16 @@
 """A session's ground truth: reading the labels, and editing them (each edit one history entry, see
 :mod:`sessions.store.history`).
 
+Two kinds of edit, both one undo step:
+
+* :meth:`Annotations.annotate` — an annotator's edit: the frames it sets plus the keyframe
+  interpolation they imply (:func:`sessions.keyframes.complete`), computed from the labels as they
+  are inside the edit's transaction. :class:`sessions.annotator.Annotator` (the web tool, ``ctrack
+  session edit``) makes every edit this way.
+* :meth:`~Annotations.set_box`, :meth:`~Annotations.set_absent`, :meth:`~Annotations.set_flags`,
+  :meth:`~Annotations.clear` and :meth:`~Annotations.apply_batch` — exact writes: these labels on
+  these frames and nothing else (importers, restoring a file, scripts that compute every frame).
+
 Every edit is a read-modify-write inside one IMMEDIATE transaction, so concurrent editors (tabs,
 processes) never overwrite a change they did not see, and it returns only after it committed.
 """
@@ -12,6 +22,7 @@ import sqlite3
 import time
 from collections.abc import Callable, Iterable, Mapping
 
+from sessions import keyframes
 from sessions.errors import StoreError
 from sessions.frames import GroundTruth
 from sessions.store.common import (
@@ -190,6 +201,15 @@ class Annotations(History):
         makers = {frame_index(name, f): _constant(lab) for f, lab in changes.items()}
         return self._modify(name, makers, author, description, clear_others=clear_others)
 
+    def annotate(
+        self, name: str, changes: Mapping[int, FrameMaker], *, author: str = "", description: str = "annotate"
+    ) -> Edit | None:
+        """An annotator's edit: each frame of ``changes`` set to what its maker returns for the frame's
+        current annotation (a :class:`Label`, or None to clear it), plus the interpolation this implies
+        around the keyframes, as ONE edit. A maker may refuse with ValueError (e.g. "no box to flag
+        occluded"): it sees the committed state, and then nothing is written."""
+        return self._modify(name, changes, author, description, interpolate=True)
+
     def _modify(
         self,
         name: str,
@@ -198,9 +218,10 @@ class Annotations(History):
         description: str,
         *,
         clear_others: bool = False,
+        interpolate: bool = False,
     ) -> Edit | None:
         """Read-modify-write inside one IMMEDIATE transaction, so concurrent editors never overwrite a
-        change they did not see."""
+        change they did not see (``interpolate``: see :meth:`annotate`)."""
         if not isinstance(author, str):
             raise ValueError(f"author: expected a string, got {type(author).__name__}")
         makers = {frame_index(name, f): m for f, m in makers.items()}
@@ -215,12 +236,20 @@ class Annotations(History):
             for f in frames:
                 if not 0 <= f < n:
                     raise ValueError(f"session {name!r}: frame {f!r} out of range 0..{n - 1}")
-            current = current_labels(c, sid, frames)
+            wanted: Mapping[int, Label | Annotation | None]
+            if interpolate:
+                labelled = {a.frame: a for a in session_annotations(c, sid)}
+                made = {f: todo[f](labelled.get(f)) for f in frames}
+                wanted = keyframes.complete(labelled, {f: _as_label(m) for f, m in made.items()}, n)
+                current = {f: labelled[f] for f in wanted if f in labelled}
+            else:
+                current = current_labels(c, sid, frames)
+                wanted = {f: todo[f](current.get(f)) for f in frames}
             now = time.time()
             targets: dict[int, Annotation | None] = {}
-            for f in frames:
+            for f in sorted(wanted):
                 cur = current.get(f)
-                label = todo[f](cur)
+                label = wanted[f]
                 if isinstance(label, Annotation):
                     if cur != label:
                         targets[f] = label
@@ -234,6 +263,10 @@ class Annotations(History):
             return record_changes(c, sid, name, targets, EditKind.EDIT, description, author, None, now, current)
 
         return self._db.write(body, f"editing session {name!r}")
+
+
+def _as_label(made: Label | Annotation | None) -> Label | None:
+    return made.label if isinstance(made, Annotation) else made
 
 
 def _constant(label: Label | Annotation | None) -> FrameMaker:

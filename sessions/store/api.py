@@ -13,7 +13,8 @@ Each aggregate is one module holding one small class over the database, and owns
 What they share (session lookups, the annotation row codec, argument checks) is in :mod:`.common`.
 A new aggregate follows the same shape: a module with ``class X: def __init__(self, db: Database)``
 whose methods each run one ``db.read``/``db.write`` transaction, made in :meth:`Store.__init__` as
-an attribute. The flat methods below (``store.set_box(...)``, ``store.start_run(...)``) are the
+an attribute. The annotator's edits of one session (keyframes, interpolation, one undo step per
+action) are :class:`sessions.annotator.Annotator`, from :meth:`Store.annotator`. The flat methods below (``store.set_box(...)``, ``store.start_run(...)``) are the
 aggregates' own bound methods, kept so every caller has one object to hold.
 
 Every write is one SQLite transaction, and every method that changes something returns only after
@@ -27,6 +28,7 @@ import os
 import sqlite3
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from sessions.errors import StoreError
 from sessions.store.annotations import Annotations
@@ -35,6 +37,9 @@ from sessions.store.db import Database
 from sessions.store.paramsets import ParamSets
 from sessions.store.runs import Runs, owner_is_gone, record_to_json, software_version
 from sessions.store.sessions import IMPORTS_DIR, SequenceOpener, Sessions, open_with_readers
+
+if TYPE_CHECKING:
+    from sessions.annotator import Annotator
 
 __all__ = ["DB_NAME", "DEFAULT_HOME", "IMPORTS_DIR", "Store", "default_home", "owner_is_gone", "record_to_json",
            "software_version", "validate_name"]
@@ -105,6 +110,7 @@ class Store:
         self.clear = self.labels.clear
         self.set_flags = self.labels.set_flags
         self.apply_batch = self.labels.apply_batch
+        self.annotate = self.labels.annotate
         self.undo = self.labels.undo
         self.redo = self.labels.redo
         self.undo_state = self.labels.undo_state
@@ -123,6 +129,12 @@ class Store:
         self.get_run = self.runs.get_run
         self.list_runs = self.runs.list_runs
         self.run_frames = self.runs.run_frames
+
+    def annotator(self, name: str) -> Annotator:
+        """The annotator's edits of session ``name`` (what the web tool and ``ctrack session edit`` use)."""
+        from sessions.annotator import Annotator  # it builds on this module's Store
+
+        return Annotator(self, name)
 
     def close(self) -> None:
         self._db.close()

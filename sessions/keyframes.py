@@ -1,4 +1,8 @@
-"""Keyframes and linear interpolation between them (pure; the annotation panel writes the result).
+"""Keyframes and linear interpolation between them: what an annotator's edit implies for the frames around it.
+
+Pure (no store, no UI): :class:`sessions.store.annotations.Annotations.annotate` applies
+:func:`complete` inside the edit's own transaction, so the box and the interpolation it causes are
+one undo step, computed from the labels as they are at that commit.
 
 Boxes drawn, accepted from a tracker or imported are *keyframes*. Every frame strictly between two
 keyframes that both hold a box gets a linearly interpolated box (x, y, w, h each linear in the frame
@@ -9,11 +13,12 @@ moment the annotator touches them.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from sessions.store.types import Annotation, Label, Origin
 from tracker.types import BoxXYWH
 
 
@@ -73,3 +78,45 @@ def plan(labels: Sequence[LabelState], *, tol_px: float = 1e-3) -> Interpolation
             set_boxes[i] = box
     clear = tuple(i for i, lab in enumerate(labels) if lab.interpolated and i not in wanted)
     return InterpolationPlan(set_boxes, clear)
+
+
+def states(annotations: Mapping[int, Annotation | Label], n_frames: int) -> list[LabelState]:
+    """What :func:`plan` needs of each frame ``0..n_frames-1`` (unlabelled where ``annotations`` has none)."""
+    out = []
+    for i in range(n_frames):
+        a = annotations.get(i)
+        if a is None:
+            out.append(LabelState(None, False, False))
+        else:
+            out.append(LabelState(a.box, a.keyframe, a.origin is Origin.INTERPOLATED, absent=a.box is None))
+    return out
+
+
+def complete(
+    current: Mapping[int, Annotation], changes: Mapping[int, Label | None], n_frames: int
+) -> dict[int, Label | None]:
+    """``changes`` (None: clear the frame) plus the interpolation they imply, as one set of writes.
+
+    ``current`` is every labelled frame before the edit. Frames in ``changes`` are written as given,
+    except that a frame cleared inside a span is refilled (no keyframe there means "interpolate");
+    interpolated frames that no longer lie between two box keyframes are cleared; an interpolated
+    box keeps the occluded / out-of-view flags the frame had.
+    """
+    after: dict[int, Annotation | Label] = dict(current)
+    for i, lab in changes.items():
+        if lab is None:
+            after.pop(i, None)
+        else:
+            after[i] = lab
+    todo = plan(states(after, n_frames))
+    full: dict[int, Label | None] = dict(changes)
+    for i, box in todo.set_boxes.items():
+        if full.get(i) is None:
+            prev = after.get(i)
+            occ = prev.occluded if prev else False
+            oov = prev.out_of_view if prev else False
+            full[i] = Label(box, occ, oov, Origin.INTERPOLATED, False)
+    for i in todo.clear:
+        if i not in full:
+            full[i] = None
+    return full
