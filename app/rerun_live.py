@@ -240,9 +240,7 @@ class RunStreamer:
         self._thread.start()
 
     def _on_run_updated(self, _event: Event) -> None:
-        from app.tuning.extension import TUNING_KEY
-
-        state = self.ctx.extras.get(TUNING_KEY)
+        state = self.ctx.tuning
         view = state.current if state is not None else None
         manager = state.manager if state is not None else None
         if view is None or manager is None or not view.done or not view.records:
@@ -314,9 +312,7 @@ class RunStreamer:
     def _yield_to_tracker(self, manager: Any) -> None:
         """Pause while a run is queued or tracking: the person at the sliders waits for that run,
         the audience can wait for this one (both compete for the same two cores and the GIL)."""
-        from app.tuning.extension import TUNING_KEY
-
-        state = self.ctx.extras.get(TUNING_KEY)
+        state = self.ctx.tuning
         # A manager replaced by a session change may report busy forever (a request queued when it
         # closed): only the live one is waited for.
         while not self._closed and manager.busy and state is not None and state.manager is manager:

@@ -111,6 +111,9 @@ class FrameCache:
     ``table`` runs several trackers × seeds over the same frames; decoding each time would dominate.
     At most ``max_bytes`` of frames are kept (None: all of them); frames past the budget are decoded
     again whenever a run reaches them, so a long recording costs decoding time, not memory.
+    ``ctrack serve`` keeps one per session (``AppContext.decoded``): the tuning runs load it, and the
+    web tool's display cache takes the frames it already holds (:meth:`decoded`) instead of
+    decoding them again.
     """
 
     def __init__(self, seq: Sequence, start: int = 0, stop: int | None = None,
@@ -124,6 +127,13 @@ class FrameCache:
         self.stop = len(seq) if stop is None else stop
         self.max_bytes = max_bytes
         self._frames: DecodedFrames | None = None
+        self._kept: list[Frame] = []  # filled as load() decodes, so decoded() sees frames before it ends
+
+    def decoded(self, index: int) -> Frame | None:
+        """Sequence frame ``index`` if it is already held decoded (never decodes), else None."""
+        pos = index - self.start
+        kept = self._kept
+        return kept[pos] if 0 <= pos < len(kept) else None
 
     def load(self, progress: bool = False, should_stop: Callable[[], bool] | None = None) -> DecodedFrames:
         """The frames (decoded up to the budget on the first call). ``should_stop`` is asked between
@@ -134,9 +144,11 @@ class FrameCache:
             if progress:
                 it = _progress(indices, desc=f"decode {self.seq.name}")
             kept: list[Frame] = []
+            self._kept = kept
             used = 0
             for i in it:
                 if should_stop is not None and should_stop():
+                    self._kept = []
                     raise LoadCancelled(f"decoding {self.seq.name} stopped at frame {i}")
                 frame = (self.seq.load_colour(i), self.seq.load_depth(i))
                 used += frame[0].nbytes + (frame[1].nbytes if frame[1] is not None else 0)

@@ -69,7 +69,7 @@ def _build_tab(ctx: AppContext, client: viser.ClientHandle) -> ClientView:
         for spec in specs:
             with tab_handles[spec.tab]:
                 try:
-                    view.panels.append(spec.factory(view))
+                    view.panels.append(spec.build(view))  # a notice instead, on a viewer's tab, unless viewer_safe
                 except Exception as err:  # noqa: BLE001 - one broken panel must not take the tab down
                     view.notify_error(f"Panel {spec.name} failed", err)
     panel_events(view)

@@ -245,7 +245,7 @@ def test_completed_runs_are_streamed_to_the_viewer(demo_home, tmp_path, capsys):
     server = serve(ServeConfig(home=demo_home, port=0), args, block=False)
     try:
         streamer = server.rerun.streamer
-        state = server.ctx.extras["tuning"]
+        state = server.ctx.tuning
         runs = []
         for lam0 in (None, 2.0):
             if lam0 is not None:
@@ -340,7 +340,6 @@ def _view(run_no: int, records):
 def test_streamer_sends_each_run_once_newest_first_and_waits_for_the_tracker():
     from app.rerun_live import RunStreamer
     from app.running import track
-    from app.tuning.extension import TUNING_KEY
     from app.web.context import Event, EventBus, Topic
     from sessions.synthetic import make_scenario
 
@@ -348,7 +347,7 @@ def test_streamer_sends_each_run_once_newest_first_and_waits_for_the_tracker():
     records = track(seq, "rgbd", seed=0).records
     manager = _Manager(seq)
     state = _State(manager)
-    ctx = argparse.Namespace(bus=EventBus(), extras={TUNING_KEY: state}, session_name="s")
+    ctx = argparse.Namespace(bus=EventBus(), tuning=state, session_name="s")
     viewer = ViewerProcess("127.0.0.1", 0, 0)
     try:
         streamer = RunStreamer(ctx, viewer.wait_ready().grpc_url)

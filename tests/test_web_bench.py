@@ -95,7 +95,7 @@ class _GuiClient(_Client):
 
 @pytest.fixture(scope="module")
 def feedback(tmp_path_factory):
-    from app.tuning.extension import TUNING_KEY, FeedbackPanel
+    from app.tuning.feedback_panel import FeedbackPanel
     from app.tuning.state import TuningState
     from sessions.synthetic import write_scenario
 
@@ -106,7 +106,7 @@ def feedback(tmp_path_factory):
     ctx = AppContext(ServeConfig(home=root / "home"), store)
     ctx.open_session("f")
     state = TuningState(ctx, debounce_s=0.01)
-    ctx.extras[TUNING_KEY] = state
+    ctx.tuning = state
     state.run()
     deadline = time.monotonic() + 180
     while not state.latencies_s and time.monotonic() < deadline:

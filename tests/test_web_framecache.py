@@ -8,7 +8,7 @@ from collections import Counter
 
 import numpy as np
 
-from app.web.framecache import FrameCache
+from app.web.framecache import DisplayCache
 from sessions.frames import GroundTruth, Sequence, UNLABELLED
 
 
@@ -44,7 +44,7 @@ class CountingSequence(Sequence):
 
 def test_get_caches_and_evicts_least_recent():
     seq = CountingSequence(20)
-    fc = FrameCache(seq, capacity=3, prefetch=0)
+    fc = DisplayCache(seq, capacity=3, prefetch=0)
     try:
         for i in (0, 1, 2, 0, 3):  # 1 is now the least recently used
             assert fc.get(i).colour_bgr[0, 0, 0] == i
@@ -59,7 +59,7 @@ def test_get_caches_and_evicts_least_recent():
 
 def test_prefetch_decodes_ahead_and_concurrent_gets_decode_once():
     seq = CountingSequence(50, delay_s=0.01)
-    fc = FrameCache(seq, capacity=40, prefetch=5)
+    fc = DisplayCache(seq, capacity=40, prefetch=5)
     try:
         fc.prefetch(10, direction=-1)
         t_end = time.monotonic() + 5
@@ -72,5 +72,21 @@ def test_prefetch_decodes_ahead_and_concurrent_gets_decode_once():
         for t in threads:
             t.join()
         assert seq.colour_loads[30] == 1
+    finally:
+        fc.close()
+
+
+def test_frames_the_tuning_runs_decoded_are_not_decoded_again():
+    from app.running import FrameCache
+
+    seq = CountingSequence(12)
+    runs = FrameCache(seq)  # what ctrack serve's tuning runs load (AppContext.decoded)
+    fc = DisplayCache(seq, capacity=20, prefetch=0, decoded=runs.decoded)
+    try:
+        fc.get(3)  # not decoded by the runs yet: the display decodes it
+        frames = runs.load()
+        assert seq.colour_loads[3] == 2 and all(seq.colour_loads[i] == 1 for i in range(12) if i != 3)
+        entry = fc.get(7)
+        assert entry.colour_bgr is frames[7][0] and seq.colour_loads[7] == 1  # the runs' array, decoded once
     finally:
         fc.close()

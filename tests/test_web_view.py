@@ -284,13 +284,13 @@ def test_review_flags_show_in_the_status_line_until_confirmed(panels) -> None:
 
 def test_the_feedback_jump_slider_following_the_cursor_never_moves_it_back(panels) -> None:
     # The Feedback tab's "Jump to frame" slider follows the cursor the same way (set on every frame).
-    from app.tuning.extension import TUNING_KEY, FeedbackPanel
+    from app.tuning.feedback_panel import FeedbackPanel
     from app.tuning.state import TuningState
 
     view, _, _ = panels
     state = TuningState(view.ctx)
     view.ctx.on_close(state.close)
-    view.ctx.extras[TUNING_KEY] = state
+    view.ctx.tuning = state
     feedback = FeedbackPanel(view)
     view.panels.append(feedback)
     view.goto(3)
@@ -363,3 +363,38 @@ def test_zoom_on_a_frame_still_to_be_drawn_centres_on_the_nearest_labelled_box(v
     assert view.zoom_target() == BoxXYWH(40, 30, 20, 20)
     view.goto(9)
     assert view.zoom_target() == BoxXYWH(40, 30, 20, 20)
+
+
+def test_a_viewer_gets_no_editing_panel_and_its_forged_edits_are_refused(view) -> None:
+    import viser
+
+    from app.tuning.state import TuningState
+    from app.tuning.tune_panel import TunePanel
+    from app.web.context import PanelSpec, ViewerNotice
+    from app.web.panels import AnnotatePanel
+
+    ctx = view.ctx
+    ctx.client_is_viewer = lambda _client: True  # what app.tuning.access installs for a viewer's token
+    server = viser.ViserServer(port=0, verbose=False)
+    try:
+        client = _Client()
+        client.gui = server.gui
+        viewer = ClientView(ctx, client)  # type: ignore[arg-type]
+        assert viewer.is_viewer and not view.is_viewer  # fixed when the tab is made
+        assert isinstance(PanelSpec("annotate", "Annotate", 10, AnnotatePanel).build(viewer), ViewerNotice)
+        state = TuningState(ctx)
+        ctx.on_close(state.close)
+        ctx.tuning = state
+        tune = PanelSpec("tune", "Tune", 50, TunePanel, viewer_safe=True).build(viewer)
+        assert isinstance(tune, TunePanel) and tune.run_btn.disabled
+        # A client can send any message, a click on a disabled button too: the server refuses it.
+        for cb in tune.run_btn._impl.update_cb:
+            cb(SimpleNamespace(client=client, target=tune.run_btn))
+        tune.auto.value = False  # as a forged update message would set it
+        for cb in tune.auto._impl.update_cb:
+            cb(SimpleNamespace(client=client, target=tune.auto))
+        assert state.current is None and state.auto_rerun
+        assert [n[:2] for n in client.notes] == [("View only", "viewers cannot change parameters or run trackers")]
+        tune.close()
+    finally:
+        server.stop()

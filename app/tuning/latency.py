@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
         server = serve(ServeConfig(home=Path(tmp) / "home", port=0, sequence=seq_dir), None, block=False)
         pw = browser = None
         try:
-            state = server.ctx.extras["tuning"]
+            state = server.ctx.tuning
             if state.tracker != args.tracker:
                 state.set_tracker(args.tracker)
             if args.browser:

@@ -1,6 +1,6 @@
 """The server-wide tuning state: selected tracker and parameters, the current run (B), the pinned run (A).
 
-One :class:`TuningState` per server (``ctx.extras["tuning"]``). It is shared by all tabs on purpose:
+One :class:`TuningState` per server (``ctx.tuning``, set by :mod:`app.tuning.extension`). It is shared by all tabs on purpose:
 in presenter mode the viewers see the presenter's run because there is only one; each tab keeps its
 own frame cursor (part 1's ``ClientView.index``). Panels subscribe with :meth:`listen`; every
 notification carries a :class:`TuningEvent` kind so a panel redraws only what changed — in
@@ -94,6 +94,14 @@ class TuningState:
         debounce_s: re-run delay after the last parameter change.
     """
 
+    @staticmethod
+    def of(ctx: Any) -> TuningState:
+        """The server's tuning state (the Tune and Feedback panels are built only once it exists)."""
+        state = ctx.tuning
+        if state is None:
+            raise RuntimeError("no tuning state: app.tuning.extension.on_server has not run for this server")
+        return state
+
     def __init__(self, ctx: Any, *, debounce_s: float = 0.3, tracker: str | None = None) -> None:
         self.ctx = ctx
         self.debounce_s = debounce_s
@@ -150,7 +158,8 @@ class TuningState:
             seq = self.ctx.sequence
             if seq is not None:
                 sink = StoreSink(self.ctx.store, self.ctx.session_name) if self.ctx.session_name else None
-                self.manager = RunManager(seq, debounce_s=self.debounce_s, sink=sink)
+                # The session's decoded frames, shared with the web tool's display cache.
+                self.manager = RunManager(seq, debounce_s=self.debounce_s, sink=sink, cache=self.ctx.decoded)
                 self.manager.on_progress(self._on_progress)
                 self.manager.on_finished(self._on_finished)
             self.start_frame = self._first_gt_frame()

@@ -3,26 +3,31 @@
 Layout of ``ctrack serve``::
 
     AppContext (per server)            ClientView (per browser tab)
-      store, session name, sequence      client (viser ClientHandle), author id
-      frames: FrameCache                 index (its own frame cursor), zoom, enhanced-depth toggle
+      store, session name, sequence      client (viser ClientHandle), author id, is_viewer
+      frames: DisplayCache, decoded      index (its own frame cursor), zoom, enhanced-depth toggle
       gt: Annotator (annotations)        letterbox/view of its canvas, redraw()
       bus: EventBus                      overlays: per-tab OverlayLayers (e.g. propagation proposals)
       overlays: shared OverlayLayers     panels: the Panel objects built for this tab
-      extras: dict for extensions
+      tuning: TuningState (the Tune and Feedback tabs), client_is_viewer / presenter_mode (access)
 
-Extending (part 2 — tuning panels, runs, presenter mode — plugs in here, nothing else changes):
+Extending (tuning panels, runs, presenter mode plug in here, nothing else changes):
 
-* **Panels.** Append a :class:`PanelSpec` to :data:`PANELS` at import time and add the module's name
-  to :data:`EXTENSION_MODULES` (one line). The server imports those modules, then, for every new tab,
-  builds each spec's panel inside the tab named ``spec.tab`` (tabs appear in order of the smallest
-  ``order`` among their panels). ``factory(view)`` gets the :class:`ClientView`; build widgets with
-  ``view.client.gui`` inside the current context, and subclass :class:`Panel` to get the
-  ``on_frame`` / ``on_annotations`` / ``on_session`` / ``close`` hooks.
+* **Panels.** A panel is a :class:`Panel` subclass (``on_frame`` / ``on_annotations`` /
+  ``on_session`` / ``close`` hooks) whose ``__init__(view)`` builds its widgets with
+  ``view.client.gui``. Register it at import time with ``register_panel(PanelSpec(name, tab, order,
+  factory))`` and add the module's name to :data:`EXTENSION_MODULES` (one line). The server imports
+  those modules, then, for every new tab, builds each spec's panel inside the tab named ``spec.tab``
+  (tabs appear in order of the smallest ``order`` among their panels). A panel that edits nothing,
+  or refuses viewers' edits itself (``app.tuning.access.for_editors``), says ``viewer_safe=True``;
+  every other panel is replaced by a notice on a watch-only viewer's tab. ``app/web/help.py`` is
+  the smallest example, ``app/tuning/feedback_panel.py`` one that follows runs.
+* **Edits** go to ``ctx.gt`` (:class:`sessions.annotator.Annotator`: one undo step per action, keyframe
+  interpolation included); then call ``app.web.panels.saved(view)`` so every tab updates at once.
 * **Box overlays.** Anything that draws boxes on the frames implements :class:`OverlayLayer`
   (``name`` + ``boxes(view, index) -> list[BoxDraw]``) and registers with ``ctx.add_overlay`` (all
   tabs, e.g. "run A"/"run B") or ``view.add_overlay`` (one tab); call ``ctx.redraw_all()`` or
   ``view.request_redraw()`` when its content changes.
-* **Events.** ``ctx.bus.subscribe(Topic.X, callback)``; callbacks get an :class:`Event`. Topics:
+* **Events** (:mod:`app.web.events`). ``ctx.bus.subscribe(Topic.X, callback)``; callbacks get an :class:`Event`. Topics:
   ``FRAME_CHANGED`` (a tab moved its cursor; ``event.view`` is that tab; published from the
   tab's own notifier thread just after its image was sent, coalesced to the latest cursor), ``ANNOTATION_CHANGED``
   (the store revision moved — this tab, another tab or another process), ``RUN_UPDATED``
@@ -37,28 +42,28 @@ Extending (part 2 — tuning panels, runs, presenter mode — plugs in here, not
 
 from __future__ import annotations
 
-import enum
 import functools
 import threading
 import time
 import traceback
-from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
-import numpy as np
-
+from app.running import FrameCache
 from app.web import render
-from app.web.framecache import FrameCache, enhance_function
+from app.web.events import Event, EventBus, LatencyStats, Topic
+from app.web.framecache import DisplayCache, enhance_function
 from sessions.annotator import Annotator
 from sessions.frames import Sequence
 from sessions.store.types import Origin
 
 if TYPE_CHECKING:
+    import numpy as np
     import viser
 
+    from app.tuning.state import TuningState
     from sessions.store import Store
 
 
@@ -68,49 +73,6 @@ EXTENSION_MODULES: list[str] = [
     "app.tuning.extension",
     "app.web.help",
 ]
-
-
-class Topic(enum.Enum):
-    FRAME_CHANGED = "frame-changed"
-    ANNOTATION_CHANGED = "annotation-changed"
-    RUN_UPDATED = "run-updated"
-    SESSION_CHANGED = "session-changed"
-
-
-@dataclass(frozen=True)
-class Event:
-    topic: Topic
-    view: ClientView | None = None
-    data: Any = None
-
-
-class EventBus:
-    """In-process publish/subscribe. Callbacks run on the publisher's thread; a failing callback is
-    logged and does not stop the others."""
-
-    def __init__(self) -> None:
-        self._subs: dict[Topic, list[Callable[[Event], None]]] = {t: [] for t in Topic}
-        self._lock = threading.Lock()
-
-    def subscribe(self, topic: Topic, callback: Callable[[Event], None]) -> Callable[[], None]:
-        with self._lock:
-            self._subs[topic].append(callback)
-
-        def unsubscribe() -> None:
-            with self._lock:
-                if callback in self._subs[topic]:
-                    self._subs[topic].remove(callback)
-
-        return unsubscribe
-
-    def publish(self, event: Event) -> None:
-        with self._lock:
-            subs = list(self._subs[event.topic])
-        for cb in subs:
-            try:
-                cb(event)
-            except Exception:  # noqa: BLE001 - one broken listener must not break the others
-                traceback.print_exc()
 
 
 class OverlayLayer(Protocol):
@@ -123,46 +85,6 @@ class OverlayLayer(Protocol):
 # RGB ``render.BAND_H`` × ``width`` uint8, or None for no band. Return the same array object while
 # nothing changed: the tab then skips re-sending an unchanged image.
 BandSource = Callable[["ClientView", int, int], "np.ndarray | None"]
-
-
-@dataclass
-class LatencyStats:
-    """Server-side time from an input (key, slider, button) to the image handed to viser, ms; and,
-    apart from it, the frames playback sent (each timed from its tick), so the input figure is the
-    stepping latency alone."""
-
-    samples: deque[float] = field(default_factory=lambda: deque(maxlen=2000))
-    play_samples: deque[float] = field(default_factory=lambda: deque(maxlen=2000))
-    play_frames: int = 0
-    play_s: float = 0.0
-
-    def add(self, ms: float, *, playback: bool = False) -> None:
-        (self.play_samples if playback else self.samples).append(ms)
-
-    def add_playback(self, frames: int, seconds: float) -> None:
-        self.play_frames += frames
-        self.play_s += seconds
-
-    def report(self) -> str:
-        """One line for the server log: key-to-image percentiles and the playback rate achieved."""
-        s = self.summary()
-        if not s.get("n") and self.play_s <= 0:
-            return "no frames sent"
-        line = (f"key-to-image {s['median_ms']:.1f} ms median, {s['p95_ms']:.1f} ms p95, {s['max_ms']:.1f} ms max "
-                f"over {int(s['n'])} inputs" if s.get("n") else "no inputs")
-        if self.play_s > 0:
-            line += f"; playback {self.play_frames / self.play_s:.1f} frames/s over {self.play_s:.1f} s"
-            p = self.summary(playback=True)
-            if p.get("n"):
-                line += f" (tick-to-image {p['median_ms']:.1f} ms median, {p['p95_ms']:.1f} ms p95)"
-        return line
-
-    def summary(self, *, playback: bool = False) -> dict[str, float]:
-        samples = self.play_samples if playback else self.samples
-        if not samples:
-            return {"n": 0}
-        a = np.asarray(samples)
-        return {"n": float(a.size), "median_ms": float(np.median(a)), "p95_ms": float(np.percentile(a, 95)), "max_ms": float(a.max())}
 
 
 @dataclass(frozen=True)
@@ -186,10 +108,15 @@ class AppContext:
         self.latency = LatencyStats()
         self.overlays: list[OverlayLayer] = []
         self.views: dict[int, ClientView] = {}
-        self.extras: dict[str, Any] = {}
+        # Set by the extensions' on_server hooks: access (app/tuning/access.py) and tuning
+        # (app/tuning/extension.py). Without them every tab is an editor and there is no Tune tab state.
+        self.client_is_viewer: Callable[[viser.ClientHandle], bool] = lambda _client: False
+        self.presenter_mode = False  # viewers' cursors follow the editors'
+        self.tuning: TuningState | None = None
         self.session_name: str | None = None
         self.sequence: Sequence | None = None
-        self.frames: FrameCache | None = None
+        self.frames: DisplayCache | None = None  # what the tabs draw, around their cursors
+        self.decoded: FrameCache | None = None  # the session's frames as the tuning runs decode them
         self.gt: Annotator | None = None
         # What differs between the session's sequence folder and its stored fingerprint (pixels changed
         # at the same size: the store refuses a changed frame count or size outright), one line each.
@@ -205,11 +132,13 @@ class AppContext:
         report = self.store.verify_sequence(name)  # decodes a few frames: outside the lock tabs draw under
         with self._lock:
             sequence = self.store.open_sequence(name)  # refuses a sequence whose frame count or size changed
-            frames = FrameCache(sequence, enhance=enhance_function())
+            decoded = FrameCache(sequence)
+            frames = DisplayCache(sequence, enhance=enhance_function(), decoded=decoded.decoded)
             gt = self.store.annotator(name)
             gt.refresh()
             old = self.frames
             self.session_name, self.sequence, self.frames, self.gt = name, sequence, frames, gt
+            self.decoded = decoded
             self.sequence_problems = () if report.ok else report.problems
             if old is not None:
                 old.close()
@@ -292,18 +221,48 @@ class Panel:
 
     def on_session(self) -> None: ...
 
+    def status_note(self, index: int) -> str | None:
+        """A line about frame ``index`` for the Annotate tab's status (e.g. the Review tab's flags), or None."""
+        return None
+
     def close(self) -> None: ...
+
+
+class ViewerNotice(Panel):
+    """What a watch-only viewer's tab gets instead of a panel that edits."""
+
+    def __init__(self, view: ClientView, what: str) -> None:
+        super().__init__(view)
+        view.client.gui.add_markdown(f"*View only ({what}): this tab follows the presenter.*")
 
 
 @dataclass(frozen=True)
 class PanelSpec:
+    """A panel of every tab: ``factory(view)`` builds it inside the tab named ``tab``, ordered by ``order``.
+
+    ``viewer_safe``: built for watch-only viewers too (it edits nothing, or refuses their edits
+    itself); otherwise a viewer's tab gets a :class:`ViewerNotice` in its place.
+    """
+
     name: str
     tab: str
     order: float
     factory: Callable[[ClientView], Panel]
+    viewer_safe: bool = False
+
+    def build(self, view: ClientView) -> Panel:
+        if view.is_viewer and not self.viewer_safe:
+            return ViewerNotice(view, self.name)
+        return self.factory(view)
 
 
 PANELS: list[PanelSpec] = []
+
+
+def register_panel(spec: PanelSpec) -> None:
+    """Add ``spec`` to :data:`PANELS` (once: importing a module again does not add it twice)."""
+    if all(p.name != spec.name for p in PANELS):
+        PANELS.append(spec)
 
 
 class GTLayer:
@@ -335,6 +294,7 @@ class ClientView:
         self.ctx = ctx
         self.client = client
         self.author = f"tab-{client.client_id}"
+        self.is_viewer = ctx.client_is_viewer(client)  # watch-only: fixed at the handshake
         self.index = 0
         self.zoom = False
         self.enhanced = False

@@ -41,12 +41,15 @@ class CachedFrame:
     depth_vis: dict[bool, np.ndarray] = field(default_factory=dict)
 
 
-class FrameCache:
-    """LRU of decoded frames for one sequence; safe from several threads.
+class DisplayCache:
+    """LRU of the frames a tab shows, ready to draw (colourised depth kept); safe from several threads.
 
     Args:
         enhance: depth (m) -> BGR picture of the paper's enhanced depth, for the "enhanced depth"
             view; None hides that option.
+        decoded: where frames already decoded elsewhere are taken from instead of decoding them
+            again (``app.running.FrameCache.decoded``: the frames the tuning runs load); returns
+            None for a frame it does not hold.
     """
 
     def __init__(
@@ -57,8 +60,10 @@ class FrameCache:
         prefetch: int = 10,
         workers: int = 2,
         enhance: Callable[[np.ndarray], np.ndarray] | None = None,
+        decoded: Callable[[int], tuple[np.ndarray, np.ndarray | None] | None] | None = None,
     ) -> None:
         self.sequence = sequence
+        self._decoded = decoded
         self.n_frames = len(sequence)
         self.capacity = capacity
         self.prefetch_n = prefetch
@@ -87,8 +92,11 @@ class FrameCache:
                 w.join(timeout=5.0)
 
     def _load(self, index: int) -> CachedFrame:
-        colour = self.sequence.load_colour(index)
-        depth = self.sequence.load_depth(index)
+        held = self._decoded(index) if self._decoded is not None else None
+        if held is not None:
+            colour, depth = held
+        else:
+            colour, depth = self.sequence.load_colour(index), self.sequence.load_depth(index)
         return CachedFrame(index, colour, depth, self.sequence.timestamp(index))
 
     def get(self, index: int) -> CachedFrame:

@@ -66,14 +66,6 @@ def record_to_json(detail: Any) -> str | None:
     return json.dumps(to_jsonable(detail), separators=(",", ":"), allow_nan=False)
 
 
-def record_to_json(detail: Any) -> str | None:
-    """JSON text for a tracker's ``StepResult.detail`` (dataclasses, numpy arrays/scalars, enums,
-    tuples; non-finite floats become null). ``None`` stays ``None`` (SQL NULL)."""
-    if detail is None:
-        return None
-    return json.dumps(to_jsonable(detail), separators=(",", ":"), allow_nan=False)
-
-
 class Runs:
     """The tracker runs of every session in one :class:`Database`."""
 

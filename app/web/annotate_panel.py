@@ -1,0 +1,211 @@
+"""The Annotate tab's box editing: draw (drag), adjust (fields, shift-click a corner), delete,
+absent / occluded / out of view, keyframe, undo / redo — each one :class:`sessions.annotator.Annotator` call."""
+
+from __future__ import annotations
+
+import threading
+
+from app.web.context import ClientView, Panel
+from app.web.player_panel import saved, writes
+from app.web.render import canvas_rect_to_box, canvas_to_frame, rect_touches_band
+from sessions.store.types import UndoState
+from tracker.types import BoxXYWH
+
+class AnnotatePanel(Panel):
+    """Draw (drag), adjust (fields, shift-click a corner), delete, absent/occluded/out of view, undo/redo."""
+
+    def __init__(self, view: ClientView) -> None:
+        super().__init__(view)
+        gui = view.client.gui
+        self._syncing = False
+        self._field_timer: threading.Timer | None = None
+        self._field_pending: tuple[int, BoxXYWH] | None = None
+        with gui.add_folder("Box"):
+            gui.add_markdown(
+                "Drag on the image to draw; **shift-click** moves the nearest corner. "
+                "Boxes: green = GT keyframe, cyan = initial box, yellow dashed = interpolated, "
+                "magenta = tracker proposal."
+            )
+            self.xy = gui.add_vector2("x, y", (0.0, 0.0), step=1.0)
+            self.wh = gui.add_vector2("w, h", (0.0, 0.0), step=1.0)
+            self.flags = gui.add_button_group("Mark", ("Absent", "Occluded", "Out of view"))
+            self.edit = gui.add_button_group("Edit", ("Delete", "Keyframe", "Undo", "Redo"))
+            # Undo is shared by every tab on the session: say whose edit it would take back.
+            self.undo_info = gui.add_markdown("")
+
+        @self.xy.on_update
+        @self.wh.on_update
+        def _(_) -> None:
+            if self._syncing:
+                return
+            # Typing "120" sends 1, 12, 120: write once the fields rest, as one undo step.
+            (x, y), (w, h) = self.xy.value, self.wh.value
+            box = (view.index, BoxXYWH(float(x), float(y), float(w), float(h)))
+            if self._field_timer is not None:
+                self._field_timer.cancel()
+                if self._field_pending is not None and self._field_pending[0] != box[0]:
+                    writes(view, "Box not saved")(self._apply_fields)(*self._field_pending)  # another frame's edit
+            self._field_pending = box
+            self._field_timer = threading.Timer(0.4, writes(view, "Box not saved")(self._apply_fields), args=box)
+            self._field_timer.daemon = True
+            self._field_timer.start()
+
+        @self.flags.on_click
+        @writes(view, "Not saved")
+        def _(ev) -> None:
+            {"Absent": self.absent, "Occluded": self.toggle_occluded, "Out of view": self.out_of_view}[ev.target.value]()
+
+        @self.edit.on_click
+        @writes(view, "Not saved")
+        def _(ev) -> None:
+            {"Delete": self.delete, "Keyframe": self.keyframe, "Undo": self.undo, "Redo": self.redo}[ev.target.value]()
+
+        @view.client.scene.on_rect_select()
+        def _(ev) -> None:
+            self._on_rect(ev.screen_min, ev.screen_max)
+
+        @view.client.scene.on_click(modifier="shift")
+        def _(ev) -> None:
+            self._on_shift_click(ev.screen_pos)
+
+        for label, key, mod, fn in (
+            ("Delete box", "delete", None, self.delete),
+            ("Delete box (Backspace)", "backspace", None, self.delete),
+            ("Mark absent", "A", None, self.absent),
+            ("Toggle occluded", "O", None, self.toggle_occluded),
+            ("Mark out of view", "V", None, self.out_of_view),
+            ("Make keyframe", "K", None, self.keyframe),
+            ("Undo", "Z", "cmd/ctrl", self.undo),
+            ("Redo", "Z", "cmd/ctrl+shift", self.redo),
+            ("Redo (Ctrl+Y)", "Y", "cmd/ctrl", self.redo),
+        ):
+            cmd = gui.add_command(label, hotkey=key, modifier=mod)
+            cmd.on_trigger(writes(view, f"{label} failed")(lambda _ev, fn=fn: fn()))
+        self.on_frame()
+        self.show_undo_state()
+
+    def show_undo_state(self) -> None:
+        gt = self.view.ctx.gt
+        self.undo_info.content = undo_text(gt.undo_state()) if gt is not None else ""
+
+    def _apply_fields(self, frame: int, box: BoxXYWH) -> None:
+        """Write the fields' box to the frame they were typed on (even if the cursor moved since)."""
+        gt = self.view.ctx.gt
+        if gt is None or box.w < 1 or box.h < 1:
+            return
+        cur = gt.get(frame)
+        if cur is not None and cur.box is not None and max(abs(a - b) for a, b in zip(cur.box, box)) < 0.01:
+            return
+        gt.set_box(frame, box, self.view.author)
+        self._wrote(f"· box on {frame}")
+
+    # -- mouse ------------------------------------------------------------------------------
+    def _on_rect(self, uv_min, uv_max) -> None:
+        v = self.view
+        if v.view is None or v.letterbox is None or v.ctx.gt is None:
+            return
+        if v.band_shown and rect_touches_band(tuple(uv_min), tuple(uv_max), v.view, v.letterbox):
+            return  # a drag to or from the timeline band under the image is not a box
+        box = canvas_rect_to_box(tuple(uv_min), tuple(uv_max), v.view, v.letterbox)
+        if box is None:
+            return
+        writes(v, "Box not saved")(self.set_box)(box)
+
+    def _on_shift_click(self, uv) -> None:
+        v = self.view
+        if v.view is None or v.letterbox is None or v.ctx.gt is None:
+            return
+        x, y, half = canvas_to_frame(uv[0], uv[1], v.view, v.letterbox)
+        cur = v.ctx.gt.get(v.index)
+        if half < 0 or cur is None or cur.box is None:
+            return
+        b = cur.box
+        corners = [(b.x, b.y), (b.x + b.w, b.y), (b.x, b.y + b.h), (b.x + b.w, b.y + b.h)]
+        k = min(range(4), key=lambda c: (corners[c][0] - x) ** 2 + (corners[c][1] - y) ** 2)
+        ox, oy = corners[3 - k]  # the opposite corner stays put
+        x0, x1 = sorted((ox, x))
+        y0, y1 = sorted((oy, y))
+        if x1 - x0 >= 1 and y1 - y0 >= 1:
+            writes(v, "Box not saved")(self.set_box)(BoxXYWH(x0, y0, x1 - x0, y1 - y0))
+
+    # -- actions ----------------------------------------------------------------------------
+    def _gt(self):
+        gt = self.view.ctx.gt
+        if gt is None:
+            raise ValueError("no session is open")
+        return gt
+
+    def _wrote(self, text: str) -> None:
+        saved(self.view, True, text)
+
+    def set_box(self, box: BoxXYWH) -> None:
+        self._gt().set_box(self.view.index, box, self.view.author)
+        self._wrote(f"· box on {self.view.index}")
+
+    def absent(self) -> None:
+        self._gt().set_absent(self.view.index, self.view.author)
+        self._wrote(f"· {self.view.index} absent")
+
+    def out_of_view(self) -> None:
+        self._gt().set_absent(self.view.index, self.view.author, out_of_view=True)
+        self._wrote(f"· {self.view.index} out of view")
+
+    def toggle_occluded(self) -> None:
+        cur = self._gt().get(self.view.index)
+        occ = not (cur is not None and cur.occluded)
+        self._gt().set_occluded(self.view.index, occ, self.view.author)
+        self._wrote(f"· {self.view.index} {'occluded' if occ else 'not occluded'}")
+
+    def keyframe(self) -> None:
+        self._gt().make_keyframe(self.view.index, self.view.author)
+        self._wrote(f"· keyframe {self.view.index}")
+
+    def delete(self) -> None:
+        self._gt().delete(self.view.index, self.view.author)
+        self._wrote(f"· deleted {self.view.index}")
+
+    def undo(self) -> None:
+        if not self._gt().undo(self.view.author):
+            self.view.notify("Nothing to undo")
+            return
+        self._wrote("· undone")
+
+    def redo(self) -> None:
+        if not self._gt().redo(self.view.author):
+            self.view.notify("Nothing to redo")
+            return
+        self._wrote("· redone")
+
+    # -- sync -------------------------------------------------------------------------------
+    def on_frame(self) -> None:
+        gt = self.view.ctx.gt
+        ann = gt.get(self.view.index) if gt is not None else None
+        self._syncing = True
+        try:
+            if ann is not None and ann.box is not None:
+                self.xy.value = (round(ann.box.x, 2), round(ann.box.y, 2))
+                self.wh.value = (round(ann.box.w, 2), round(ann.box.h, 2))
+            else:
+                self.xy.value = (0.0, 0.0)
+                self.wh.value = (0.0, 0.0)
+        finally:
+            self._syncing = False
+
+    def on_annotations(self) -> None:
+        self.on_frame()
+        self.show_undo_state()
+
+    def on_session(self) -> None:
+        self.on_frame()
+        self.show_undo_state()
+
+
+def undo_text(state: UndoState) -> str:
+    """'Undo: <description> by <author>' (and the redo) — the history is the session's, not the tab's."""
+    def who(edit) -> str:
+        return f"{edit.description} by {edit.author or 'unknown'}"
+
+    parts = [f"Undo: {who(state.undo)}" if state.undo is not None else "Nothing to undo"]
+    if state.redo is not None:
+        parts.append(f"Redo: {who(state.redo)}")
+    return "  \n".join(parts)

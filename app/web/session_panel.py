@@ -1,0 +1,107 @@
+"""The Session tab: pick a session, create one (dataset folder under the data roots, uploaded zip,
+synthetic scenario), export its ground truth."""
+
+from __future__ import annotations
+
+from app.web.context import ClientView, Panel
+
+class SessionPanel(Panel):
+    """Pick a session, create one (dataset folder under the data roots, uploaded zip, synthetic), export."""
+
+    def __init__(self, view: ClientView) -> None:
+        super().__init__(view)
+        from app.web import sessions_ui as sui
+
+        self.sui = sui
+        gui = view.client.gui
+        ctx = view.ctx
+        self.current = gui.add_markdown("")
+        with gui.add_folder("Open"):
+            self.pick = gui.add_dropdown("Session", sui.session_names(ctx) or ("—",))
+            self.open_btn = gui.add_button("Open session")
+        with gui.add_folder("New session", expand_by_default=False):
+            self.name = gui.add_text("Name", initial_value="")
+            self.with_gt = gui.add_checkbox("Start from dataset GT", initial_value=True)
+            self.folder = gui.add_dropdown("Dataset folder", sui.dataset_folders(ctx) or ("—",))
+            self.from_folder = gui.add_button("Create from folder")
+            self.upload = gui.add_upload_button("Create from zip…", mime_type="application/zip")
+            self.scenario = gui.add_dropdown("Scenario", sui.scenario_names() or ("—",))
+            self.seed = gui.add_number("Seed", initial_value=0, min=0, max=10**6, step=1)
+            self.nframes = gui.add_number("Frames", initial_value=300, min=30, max=5000, step=10)
+            self.synth = gui.add_button("Create synthetic")
+        with gui.add_folder("Export ground truth", expand_by_default=False):
+            self.fmt = gui.add_dropdown("Format", sui.EXPORT_FORMATS, initial_value=sui.EXPORT_FORMATS[0])
+            self.export = gui.add_button("Export")
+
+        @self.open_btn.on_click
+        @view.guarded("Cannot open session")
+        def _(_) -> None:
+            ctx.open_session(str(self.pick.value))
+
+        @self.from_folder.on_click
+        @view.guarded("Cannot create session")
+        def _(_) -> None:
+            name = sui.create_from_folder(ctx, self.name.value, str(self.folder.value), view.author, import_gt=self.with_gt.value)
+            self._created(name)
+
+        @self.upload.on_upload
+        @view.guarded("Cannot import archive")
+        def _(_) -> None:
+            f = self.upload.value
+            note = view.client.add_notification("Importing", f.name, loading=True, with_close_button=False)
+            try:
+                name = sui.create_from_zip(ctx, self.name.value, f.name, f.content, view.author, import_gt=self.with_gt.value)
+            finally:
+                note.remove()
+            self._created(name)
+
+        @self.synth.on_click
+        @view.guarded("Cannot create session")
+        def _(_) -> None:
+            note = view.client.add_notification("Rendering scenario", str(self.scenario.value), loading=True, with_close_button=False)
+            try:
+                name = sui.create_synthetic(
+                    ctx, self.name.value, str(self.scenario.value), int(self.seed.value), int(self.nframes.value), view.author,
+                    import_gt=self.with_gt.value,
+                )
+            finally:
+                note.remove()
+            self._created(name)
+
+        @self.export.on_click
+        @view.guarded("Export failed")
+        def _(_) -> None:
+            done = sui.export_gt(ctx, str(self.fmt.value))
+            view.client.send_file_download(done.filename, done.data)
+            # What the format could not hold (e.g. OTB/PTB have no occlusion flags) is said, not dropped.
+            notes = "".join(f". Note: {n}" for n in done.notes)
+            view.notify("Exported", f"{done.filename} (also saved to {done.path}){notes}",
+                        colour="yellow" if done.notes else None, seconds=12.0 if done.notes else 3.0)
+
+        self.on_session()
+
+    def _created(self, name: str) -> None:
+        self.view.ctx.open_session(name)
+        self.view.notify("Session created", name)
+
+    def on_session(self) -> None:
+        ctx = self.view.ctx
+        names = self.sui.session_names(ctx) or ("—",)
+        self.pick.options = names
+        if ctx.session_name in names:
+            self.pick.value = ctx.session_name
+        seq = ctx.sequence
+        where = f"`{short_path(str(seq.path))}`" if seq is not None else "—"
+        header = f"Session **{ctx.session_name or '—'}** · {ctx.n_frames} frames · {where}"
+        if ctx.sequence_problems:
+            # The folder was edited since the session was made: the boxes may no longer sit on the target.
+            said = "; ".join(ctx.sequence_problems)
+            header += f"\n\n**Sequence changed since this session was made:** {said}"
+            self.view.notify("Sequence changed", f"{ctx.session_name}: {said}", colour="yellow", seconds=12.0)
+        self.current.content = header  # one update to the browser, not two
+
+
+def short_path(path: str, keep: int = 44) -> str:
+    """A long path as its last ``keep`` characters after an ellipsis: the panel is narrow, and the
+    end of a path (the sequence folder's own name) is the part that tells sessions apart."""
+    return path if len(path) <= keep else "…" + path[-(keep - 1):]
