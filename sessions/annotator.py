@@ -113,7 +113,8 @@ class Annotator:
         for frame in makers:
             self._check(frame)
         with self._lock:
-            edit = self.store.annotate(self.session, makers, author=author, description=description)
+            known = (self._rev, self._ann) if self._rev >= 0 else None  # checked against the store's revision
+            edit = self.store.annotate(self.session, makers, author=author, description=description, known=known)
             self.refresh()
             # The revision this edit produced, from its own transaction: the refresh may already include
             # another writer's later edit. Nothing changed: no revision is "ours", so the current one.

@@ -202,13 +202,23 @@ class Annotations(History):
         return self._modify(name, makers, author, description, clear_others=clear_others)
 
     def annotate(
-        self, name: str, changes: Mapping[int, FrameMaker], *, author: str = "", description: str = "annotate"
+        self,
+        name: str,
+        changes: Mapping[int, FrameMaker],
+        *,
+        author: str = "",
+        description: str = "annotate",
+        known: tuple[int, Mapping[int, Annotation]] | None = None,
     ) -> Edit | None:
         """An annotator's edit: each frame of ``changes`` set to what its maker returns for the frame's
         current annotation (a :class:`Label`, or None to clear it), plus the interpolation this implies
         around the keyframes, as ONE edit. A maker may refuse with ValueError (e.g. "no box to flag
-        occluded"): it sees the committed state, and then nothing is written."""
-        return self._modify(name, changes, author, description, interpolate=True)
+        occluded"): it sees the committed state, and then nothing is written.
+
+        ``known``: the caller's copy of every label, as of a revision (what :meth:`snapshot` returned);
+        used instead of reading them all again when the session is still at that revision.
+        """
+        return self._modify(name, changes, author, description, interpolate=known or True)
 
     def _modify(
         self,
@@ -218,7 +228,7 @@ class Annotations(History):
         description: str,
         *,
         clear_others: bool = False,
-        interpolate: bool = False,
+        interpolate: bool | tuple[int, Mapping[int, Annotation]] = False,
     ) -> Edit | None:
         """Read-modify-write inside one IMMEDIATE transaction, so concurrent editors never overwrite a
         change they did not see (``interpolate``: see :meth:`annotate`)."""
@@ -238,7 +248,11 @@ class Annotations(History):
                     raise ValueError(f"session {name!r}: frame {f!r} out of range 0..{n - 1}")
             wanted: Mapping[int, Label | Annotation | None]
             if interpolate:
-                labelled = {a.frame: a for a in session_annotations(c, sid)}
+                rev = int(c.execute("SELECT revision FROM sessions WHERE id = ?", (sid,)).fetchone()[0])
+                if isinstance(interpolate, tuple) and interpolate[0] == rev:
+                    labelled = dict(interpolate[1])
+                else:
+                    labelled = {a.frame: a for a in session_annotations(c, sid)}
                 made = {f: todo[f](labelled.get(f)) for f in frames}
                 wanted = keyframes.complete(labelled, {f: _as_label(m) for f, m in made.items()}, n)
                 current = {f: labelled[f] for f in wanted if f in labelled}
