@@ -54,16 +54,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     edit.add_argument("name", metavar="NAME")
     edit.add_argument("frame", type=int, metavar="FRAME")
     what = edit.add_mutually_exclusive_group(required=True)
-    what.add_argument("--box", metavar="X,Y,W,H", help="draw a box (a keyframe; frames between keyframes are interpolated)")
+    what.add_argument("--box", metavar="X,Y,W,H",
+                      help="draw a box (a keyframe; frames between keyframes are interpolated)")
     what.add_argument("--absent", action="store_true", help="the target is not visible")
     what.add_argument("--out-of-view", action="store_true", help="the target left the picture")
     what.add_argument("--occluded", action="store_true", help="flag the frame's box occluded")
     what.add_argument("--not-occluded", action="store_true", help="clear the occluded flag")
-    what.add_argument("--keyframe", action="store_true", help="keep the frame's label (an interpolated box) as a keyframe")
+    what.add_argument("--keyframe", action="store_true",
+                      help="keep the frame's label (an interpolated box) as a keyframe")
     what.add_argument("--delete", action="store_true", help="remove the frame's label")
     edit.add_argument("--author", default="", help="who edits (shown with the undo step)")
     for verb in ("undo", "redo"):
-        step = ss.add_parser(verb, parents=[home], help=f"{verb} the session's last {'edit' if verb == 'undo' else 'undone edit'}")
+        last = "edit" if verb == "undo" else "undone edit"
+        step = ss.add_parser(verb, parents=[home], help=f"{verb} the session's last {last}")
         step.add_argument("name", metavar="NAME")
         step.add_argument("--author", default="", help=f"who {verb}s")
 

@@ -1,9 +1,9 @@
 """The server-wide tuning state: selected tracker and parameters, the current run (B), the pinned run (A).
 
-One :class:`TuningState` per server (``ctx.tuning``, set by :mod:`app.tuning.extension`). It is shared by all tabs on purpose:
-in presenter mode the viewers see the presenter's run because there is only one; each tab keeps its
-own frame cursor (part 1's ``ClientView.index``). Panels subscribe with :meth:`listen`; every
-notification carries a :class:`TuningEvent` kind so a panel redraws only what changed — in
+One :class:`TuningState` per server (``ctx.tuning``, set by :mod:`app.tuning.extension`). It is
+shared by all tabs on purpose: in presenter mode the viewers see the presenter's run because there is
+only one; each tab keeps its own frame cursor (part 1's ``ClientView.index``). Panels subscribe with
+:meth:`listen`; every notification carries a :class:`TuningEvent` kind so a panel redraws only what changed — in
 particular ``PARAMS`` fires on every slider move, *before* any re-run, so threshold lines move at once.
 
 Derived views of a run (``FeedbackSeries``, scores against the GT, transitions) are computed once

@@ -14,8 +14,9 @@ What they share (session lookups, the annotation row codec, argument checks) is 
 A new aggregate follows the same shape: a module with ``class X: def __init__(self, db: Database)``
 whose methods each run one ``db.read``/``db.write`` transaction, made in :meth:`Store.__init__` as
 an attribute. The annotator's edits of one session (keyframes, interpolation, one undo step per
-action) are :class:`sessions.annotator.Annotator`, from :meth:`Store.annotator`. The flat methods below (``store.set_box(...)``, ``store.start_run(...)``) are the
-aggregates' own bound methods, kept so every caller has one object to hold.
+action) are :class:`sessions.annotator.Annotator`, from :meth:`Store.annotator`. The flat methods
+below (``store.set_box(...)``, ``store.start_run(...)``) are the aggregates' own bound methods, kept
+so every caller has one object to hold.
 
 Every write is one SQLite transaction, and every method that changes something returns only after
 that transaction committed, so a returned :class:`Edit` (or run id) survives a crash of the process

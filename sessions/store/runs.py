@@ -20,7 +20,14 @@ from typing import Any
 from sessions.errors import StoreError
 from sessions.evaluate import evaluate
 from sessions.jsonable import to_jsonable
-from sessions.store.common import box_or_none, frame_index, params_json, session_annotations, session_id, session_id_and_count
+from sessions.store.common import (
+    box_or_none,
+    frame_index,
+    params_json,
+    session_annotations,
+    session_id,
+    session_id_and_count,
+)
 from sessions.store.db import Database
 from sessions.store.types import ParamSet, RunFrame, RunInfo, RunStatus, gt_of
 from tracker.types import BoxXYWH, FrameRecord
