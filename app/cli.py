@@ -27,6 +27,8 @@ COMMANDS = (
     "trax",
     "record",
     "live",
+    "robot-sim",
+    "robot-demo",
 )
 
 

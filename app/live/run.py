@@ -12,7 +12,7 @@ result, the target's camera XYZ and floor position (:func:`sessions.floor.locate
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,7 +21,7 @@ import numpy as np
 
 from app.live.guide import GuideMessage, GuideSink
 from sessions.floor import FloorCalibration, locate
-from sessions.sources import Capture, RecordingSummary, Source
+from sessions.sources import Capture, CapturedFrame, RecordingSummary, Source, SourceError
 from sessions.sources.record import PTBWriter, finish_recording, run_writer
 from tracker import registry
 from tracker.types import BoxXYWH, FrameRecord, StepResult
@@ -114,15 +114,20 @@ class LiveTracker:
         guides: sinks every message goes to (UDP, WebSocket, or anything with ``send``/``close``).
         floor: calibration mapping boxes to floor coordinates (None: ``floor_m`` is null).
         record_dir: also record every frame there (PTB layout), dropping only what the disk cannot take.
+        warm: run :func:`warm_up` first (off only where a process has run this tracker already).
+        lockstep: read the source on the tracking thread, one frame per step, none skipped (for a replay
+            that is not paced: an offline run of the live pipeline; a camera needs the capture thread).
     """
 
     def __init__(self, source: Source, tracker_name: str, params: Any, init_box: BoxXYWH, *, seed: int = 0,
                  frames: int | None = None, guides: list[GuideSink] | None = None,
                  floor: FloorCalibration | None = None, record_dir: Path | None = None, record_overwrite: bool = False,
                  on_status: Callable[[LiveStatus], None] | None = None, status_interval_s: float = 1.0,
-                 on_result: Callable[[Any, StepResult, GuideMessage], None] | None = None) -> None:
+                 on_result: Callable[[Any, StepResult, GuideMessage], None] | None = None,
+                 lockstep: bool = False, warm: bool = True) -> None:
         self.source = source
-        warm_up(tracker_name, params, seed)
+        if warm:
+            warm_up(tracker_name, params, seed)
         self.tracker = registry.create(tracker_name, params, seed=seed)
         self.init_box = BoxXYWH(*init_box).validate("--init")
         self.guides = list(guides or [])
@@ -130,6 +135,10 @@ class LiveTracker:
         self.on_status = on_status
         self.on_result = on_result
         self.status_interval_s = status_interval_s
+        if lockstep and record_dir is not None:
+            raise ValueError("a lockstep run cannot record (record the replayed sequence itself)")
+        self.lockstep = lockstep
+        self.max_frames = frames
         self.capture = Capture(source, max_frames=frames)
         self._mailbox = self.capture.subscribe(latest_only=True)
         self._rec_sub = self.capture.subscribe(90) if record_dir is not None else None
@@ -145,10 +154,32 @@ class LiveTracker:
         latency_ms = (time.perf_counter() - frame.received_s) * 1e3
         return GuideMessage(frame.timestamp_s, frame.frame_id, state_of(result), result.box_xywh, xyz, floor, latency_ms)
 
+    def _lockstep_frames(self) -> Iterator[CapturedFrame]:
+        try:
+            while self.max_frames is None or self.summary.frames_from_source < self.max_frames:
+                frame = self.source.read(self.capture.read_timeout_s)
+                if frame is None:
+                    return
+                self.summary.frames_from_source += 1
+                yield frame
+        finally:
+            self.source.close()
+
+    def _captured_frames(self) -> Iterator[CapturedFrame]:
+        while (frame := self._mailbox.get(self.capture.read_timeout_s + 5.0)) is not None:
+            yield frame
+
     def run(self) -> LiveSummary:
         """Raises SourceError if the source cannot start; a source that fails later ends the run with
         ``summary.error`` set (what was tracked and recorded is kept)."""
         s = self.summary
+        if self.lockstep:
+            self.source.open()
+            try:
+                self._track(self._lockstep_frames(), None)
+            except SourceError as err:
+                s.error = str(err)
+            return s
         self.capture.start()
         writer_thread = writer = None
         errors: list[str] = []
@@ -162,11 +193,31 @@ class LiveTracker:
                 self.capture.join()
                 raise
             writer_thread, errors = run_writer(self._rec_sub, writer, self.capture.stop)
+        try:
+            self._track(self._captured_frames(), writer)
+        except KeyboardInterrupt:
+            self.capture.stop()
+        except TimeoutError:
+            self.capture.stop()
+            s.error = f"{self.source.uri}: no frame reached the tracker for {self.capture.read_timeout_s + 5.0:g} s"
+        finally:
+            self.capture.join()
+            st = self.capture.stats
+            s.frames_from_source, s.source_dropped = st.frames, st.source_gaps
+            s.skipped = self._mailbox.dropped
+            s.error = s.error or st.error
+            if writer_thread is not None and writer is not None and self._rec_sub is not None:
+                writer_thread.join()
+                s.recording = finish_recording(writer, self._rec_sub, self.capture, errors[0] if errors else None)
+        return s
+
+    def _track(self, frames: Iterator[CapturedFrame], writer: PTBWriter | None) -> None:
+        s = self.summary
         t_start = time.perf_counter()
-        last_status, window_lat, window_n, last_state, last_row = t_start, [], 0, "absent", None
+        last_status, window_lat, window_n = t_start, [], 0
         first = True
         try:
-            while (frame := self._mailbox.get(self.capture.read_timeout_s + 5.0)) is not None:
+            for frame in frames:
                 t0 = time.perf_counter()
                 if first:
                     result = self.tracker.init(frame.colour_bgr, frame.depth_m, self.init_box)
@@ -184,28 +235,13 @@ class LiveTracker:
                     self.on_result(frame, result, msg)
                 window_lat.append(msg.latency_ms)
                 window_n += 1
-                last_state, last_row = msg.state, row_of(result)
                 now = time.perf_counter()
                 if self.on_status is not None and now - last_status >= self.status_interval_s:
-                    self.on_status(self._status(frame.frame_id, window_n / (now - last_status), last_state, last_row,
-                                                window_lat, writer))
+                    self.on_status(self._status(frame.frame_id, window_n / (now - last_status), msg.state,
+                                                row_of(result), window_lat, writer))
                     last_status, window_lat, window_n = now, [], 0
-        except KeyboardInterrupt:
-            self.capture.stop()
-        except TimeoutError:
-            self.capture.stop()
-            s.error = f"{self.source.uri}: no frame reached the tracker for {self.capture.read_timeout_s + 5.0:g} s"
         finally:
-            self.capture.join()
             s.wall_s = time.perf_counter() - t_start
-            st = self.capture.stats
-            s.frames_from_source, s.source_dropped = st.frames, st.source_gaps
-            s.skipped = self._mailbox.dropped
-            s.error = s.error or st.error
-            if writer_thread is not None and writer is not None and self._rec_sub is not None:
-                writer_thread.join()
-                s.recording = finish_recording(writer, self._rec_sub, self.capture, errors[0] if errors else None)
-        return s
 
     def _status(self, frame_id: int, fps: float, state: str, row: int | None, lat: list[float],
                 writer: PTBWriter | None) -> LiveStatus:

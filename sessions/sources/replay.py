@@ -38,7 +38,9 @@ def sequence_intrinsics(seq: Sequence) -> CameraIntrinsics | None:
 class ReplaySource(Source):
     scheme = "replay"
 
-    def __init__(self, seq: Sequence, fps: float | None = None, uri: str | None = None) -> None:
+    def __init__(self, seq: Sequence, fps: float | None = None, uri: str | None = None, *, paced: bool = True) -> None:
+        """``paced=False``: every frame at once, as fast as it is read (for offline runs of the live
+        pipeline, e.g. the robot demo; a camera is always paced)."""
         super().__init__(uri or f"replay:{seq.path}")
         if fps is not None and not fps > 0:
             raise SourceError(f"{self.uri}: frame rate must be > 0, got {fps}")
@@ -48,6 +50,7 @@ class ReplaySource(Source):
         self.fps = float(fps) if fps else seq.fps
         self.intrinsics = sequence_intrinsics(seq)
         self.info = {"replayed": str(seq.path), "format": seq.format}
+        self.paced = paced
         self._t0: float | None = None
         self._next = 0
         self._delivered = 0
@@ -64,7 +67,9 @@ class ReplaySource(Source):
         if self._t0 is None:
             self._t0 = now - self._times_s[self._next]
         due = self._t0 + self._times_s[self._next]
-        if now < due:
+        if not self.paced:
+            index = self._next
+        elif now < due:
             time.sleep(due - now)
             index = self._next
         else:
