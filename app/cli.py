@@ -27,6 +27,7 @@ COMMANDS = (
     "trax",
     "record",
     "live",
+    "floor",
     "robot-sim",
     "robot-demo",
 )

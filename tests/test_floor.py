@@ -136,3 +136,28 @@ def test_bad_calibration_files(tmp_path: Path, content: str | None, problem: str
     with pytest.raises(DatasetError, match=problem) as info:
         load_calibration(path)
     assert str(path) in str(info.value)
+
+
+def test_cli_floor_homography_and_plane(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from app.cli import main
+    from sessions.synthetic.robot_scene import RobotScene
+    from sessions.readers import write_sequence
+    from sessions.frames import Frame, UNLABELLED
+
+    scene = RobotScene(0)
+    seq = write_sequence(tmp_path / "scene", "scene", 30.0,
+                         [Frame(0, scene.load_colour(0), scene.load_depth(0), 0.0, UNLABELLED)],
+                         source={"kinect": {"fx_px": 525.0, "fy_px": 525.0, "cx_px": 320.0, "cy_px": 240.0}})
+    points = ";".join(f"{u:.2f},{v:.2f}={x},{y}" for (u, v), (x, y) in zip(scene.box_corners_px, scene.box_corners_m))
+    assert main(["floor", "--sequence", str(seq), "--points", points, "--session", "desk",
+                 "--home", str(tmp_path / "home")]) == 0
+    h = load_calibration(tmp_path / "home" / "floor" / "desk.json")
+    u, v = scene.cam.project(scene.to_camera(np.array([[0.6, 0.4, 0.0]])))[0]
+    assert h.to_floor(u, v) == pytest.approx((0.6, 0.4), abs=2e-3)
+    assert main(["floor", "--sequence", str(seq), "--points", points, "--plane", "--out", str(tmp_path / "p.json")]) == 0
+    plane = load_calibration(tmp_path / "p.json")
+    # The plane fitted to the whole frame is the box top or the floor 6 cm below: either way parallel.
+    top = scene.to_camera(np.array([[0.3, 0.2, 0.0]]))[0]
+    assert plane.to_floor_xyz(top) == pytest.approx((0.3, 0.2), abs=0.03)
+    assert main(["floor", "--sequence", str(seq), "--points", "1,2=3", "--out", str(tmp_path / "x.json")]) == 2
+    assert "--points: item 1 '1,2=3' is not u,v=x,y" in capsys.readouterr().err

@@ -160,8 +160,8 @@ def test_robot_demo_runs_end_to_end(demos: dict[int, tuple[dict, Path]], seed: i
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
 @pytest.mark.xfail(strict=True, reason="rgbd keeps 'tracking' on the book that hides the object and follows it away "
-                                       "(measured; rgbd's robustness is issue #22): tracking p95 ≈ 90 cm, never "
-                                       "re-acquired")
+                                       "(measured; rgbd's robustness is issue #22): tracking p95 62-96 cm on seeds 0 "
+                                       "and 1, never re-acquired")
 def test_robot_demo_meets_the_papers_targets(demos: dict[int, tuple[dict, Path]], seed: int) -> None:
     figures, _ = demos[seed]
     assert figures["tracking_deviation_cm"]["p95"] < 5.0

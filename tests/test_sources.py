@@ -179,6 +179,15 @@ def test_capture_limits_and_errors() -> None:
         Capture(src, max_frames=0)
 
 
+def test_capture_stops_after_max_seconds_of_camera_time(tmp_path: Path) -> None:
+    seq = open_sequence(tiny_sequence(tmp_path, n=24))
+    cap = Capture(ReplaySource(seq, fps=20.0), max_seconds=0.3)
+    cap.start()
+    assert cap.join(10)
+    # A paced replay delivers frame k no earlier than k/20 s after frame 0, so the capture ends by frame 6.
+    assert 1 <= cap.stats.frames and cap.stats.frames + cap.stats.source_gaps <= 7
+
+
 # ------------------------------------------------------------------ recording
 
 
@@ -272,6 +281,8 @@ def test_cli_record_round_trip_and_errors(tmp_path: Path, capsys: pytest.Capture
     assert f"to {out}" in err and "recorded" in err
     assert len(open_sequence(out)) + json.loads((out / "frames.json").read_text())["ctrack"]["capture"][
         "dropped_by_writer"] == 6
+    # The recording is a sequence the session store takes as it is (then annotated in the web tool).
+    assert main(["session", "--home", str(tmp_path / "home"), "new", "rec", "--sequence", str(out)]) == 0
     assert main(["record", f"replay:{seq}", "--out", str(out)]) == 2
     assert "not empty" in capsys.readouterr().err
     assert main(["record", "replay:/no/such/folder", "--out", str(tmp_path / "x")]) == 2

@@ -21,6 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, metavar="DIR", help="write figure11c.png, figures.json, guide.jsonl, robot.csv")
     p.add_argument("--floor", default="plane", choices=("plane", "homography"),
                    help="floor mapping: the depth-fitted plane anchored by the clicks (default) or the clicks' homography")
+    p.add_argument("--preset", default="default", help="rgbd parameter preset (default, paper)")
     p.add_argument("--realtime", action="store_true",
                    help="replay at 30 fps through the capture thread (frames skipped when the tracker is late) "
                         "instead of tracking every frame")
@@ -29,8 +30,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from app.robot.demo import run_demo
+    from app.running import load_params
 
-    result = run_demo(args.seed, floor_method=args.floor, realtime=args.realtime, out_dir=args.out)
+    result = run_demo(args.seed, floor_method=args.floor, realtime=args.realtime, out_dir=args.out,
+                      params=load_params("rgbd", None, args.preset))
     s = result.summary
     print(f"robot-demo: seed {args.seed}, {len(result.scene)} frames, {len(s.records)} tracked "
           f"({s.skipped} skipped), {result.received} guide messages received by the robot", file=sys.stderr)

@@ -214,7 +214,8 @@ def plot(result: DemoResult) -> np.ndarray:
     lines = [f"robot demo, seed {result.seed} (floor by {result.floor_method}): black designated path, red tracked, "
              f"green robot",
              f"tracking deviation p50 {tdev['p50']} / p95 {tdev['p95']} cm; robot deviation p50 {rdev['p50']} cm; "
-             f"re-acquired {f['reacquired_frames']} frames after the book"]
+             "re-acquired " + ("never" if f["reacquired_frames"] is None else f"{f['reacquired_frames']} frames")
+             + " after the book lifts"]
     for k, text in enumerate(lines):
         cv2.putText(img, text, (10, h - 38 + 20 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
     return img
