@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.cli import main
 from app.live.guide import GuideMessage, UdpGuide
 from app.robot.sim import RobotParams, UnicycleRobot
 from sessions.synthetic.robot_scene import OCCLUSION_POINT_M, RobotScene, distance_to_path, rounded_path

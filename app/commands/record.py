@@ -6,13 +6,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from sessions.sources import CaptureStats, SourceError, open_source
+from sessions.sources import CaptureStats, Source, SourceError, open_source
 
 SOURCE_HELP = ("openni:[URI], realsense:[SERIAL], freenect:[INDEX], or replay:DIR[@FPS] "
                "(DIR: any sequence folder or synth:NAME[:SEED])")
 
 
-def open_source_arg(uri: str):  # noqa: ANN201 - a Source; typed in sessions.sources
+def open_source_arg(uri: str) -> Source:
     """The source a CLI argument names; ``replay:`` reads folders and ``synth:`` scenarios as ``ctrack track`` does."""
     from app.running import open_sequence_arg
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import sys
 import time
@@ -42,7 +41,7 @@ def _pose(text: str) -> tuple[float, float, float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.robot.sim import RobotParams, RobotSimServer, UnicycleRobot
+    from app.robot.sim import RobotParams, RobotSimServer, UnicycleRobot, write_path_csv
 
     params = RobotParams(max_speed_m_s=args.max_speed, max_turn_rate_rad_s=args.max_turn_rate,
                          dead_band_m=args.dead_band)
@@ -65,13 +64,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"robot-sim: {len(server.receiver.rejected)} invalid message(s) ignored, e.g. "
               f"{server.receiver.rejected[0]}", file=sys.stderr)
     if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        with open(args.out, "w", newline="") as fh:
-            wr = csv.writer(fh)
-            wr.writerow(["t_s", "x_m", "y_m", "heading_rad", "target_x_m", "target_y_m"])
-            for p in robot.path:
-                tx, ty = p.target_m if p.target_m is not None else ("", "")
-                wr.writerow([f"{p.t:.4f}", f"{p.x_m:.5f}", f"{p.y_m:.5f}", f"{p.heading_rad:.5f}", tx, ty])
+        write_path_csv(args.out, robot.path)
     print(f"robot-sim: {n} message(s); final pose ({robot.x_m:.3f}, {robot.y_m:.3f}) after {time.process_time():.1f} "
           f"s of CPU" + (f"; path -> {args.out}" if args.out else ""), file=sys.stderr)
     return 0

@@ -30,7 +30,6 @@ Figures (the JSON keys of ``ctrack robot-demo --json``):
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import time
@@ -42,8 +41,8 @@ import cv2
 import numpy as np
 
 from app.live.guide import UdpGuide
-from app.live.run import LiveStatus, LiveSummary, LiveTracker, percentile
-from app.robot.sim import RobotParams, RobotSimServer, UnicycleRobot
+from app.live.run import LiveSummary, LiveTracker, percentile
+from app.robot.sim import RobotParams, RobotSimServer, UnicycleRobot, write_path_csv
 from sessions.floor import FloorCalibration, FloorHomography, FloorPlane
 from sessions.sources.base import CameraIntrinsics
 from sessions.sources.replay import ReplaySource
@@ -232,13 +231,8 @@ def write_outputs(result: DemoResult, out: Path) -> dict[str, Path]:
     files["figures"].write_text(json.dumps({"seed": result.seed, "floor": result.floor_method, **result.figures},
                                            indent=1))
     files["guide"].write_text("".join(m.to_json() + "\n" for m in result.summary.messages))
-    with open(files["robot"], "w", newline="") as fh:
-        wr = csv.writer(fh)
-        wr.writerow(["t_s", "x_m", "y_m", "heading_rad", "target_x_m", "target_y_m"])
-        for p in result.robot_path:
-            tx, ty = p.target_m if p.target_m is not None else ("", "")
-            wr.writerow([f"{p.t:.4f}", f"{p.x_m:.5f}", f"{p.y_m:.5f}", f"{p.heading_rad:.5f}", tx, ty])
+    write_path_csv(files["robot"], result.robot_path)
     return files
 
 
-__all__ = ["DemoResult", "LiveStatus", "TARGETS", "calibrate", "figures", "plot", "run_demo", "write_outputs"]
+__all__ = ["DemoResult", "TARGETS", "calibrate", "figures", "plot", "run_demo", "write_outputs"]

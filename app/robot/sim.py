@@ -18,9 +18,12 @@ is the messages' camera time ``t``, not the host clock: the simulation advances 
 
 from __future__ import annotations
 
+import csv
 import math
 import threading
+from collections.abc import Iterable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -167,3 +170,14 @@ class RobotSimServer:
     def snapshot(self) -> tuple[RobotPose | None, int]:
         with self._lock:
             return (self.robot.path[-1] if self.robot.path else None), len(self.received)
+
+
+def write_path_csv(path: Path, poses: Iterable[RobotPose]) -> None:
+    """The robot's path, one row per guide message: t, x, y, heading and the target it was steering to."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as fh:
+        wr = csv.writer(fh)
+        wr.writerow(["t_s", "x_m", "y_m", "heading_rad", "target_x_m", "target_y_m"])
+        for p in poses:
+            tx, ty = p.target_m if p.target_m is not None else ("", "")
+            wr.writerow([f"{p.t:.4f}", f"{p.x_m:.5f}", f"{p.y_m:.5f}", f"{p.heading_rad:.5f}", tx, ty])

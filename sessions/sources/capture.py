@@ -112,7 +112,6 @@ class Capture:
         self._subs: list[Subscription] = []
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.first_frame = threading.Event()
 
     def subscribe(self, maxsize: int = 64, *, latest_only: bool = False) -> Subscription:
         if self._thread is not None:
@@ -141,7 +140,6 @@ class Capture:
                 st = self.stats
                 if st.started_s is None:
                     st.started_s = frame.received_s
-                    self.first_frame.set()
                 st.ended_s = frame.received_s
                 st.frames += 1
                 if last_id is not None and frame.frame_id > last_id + 1:
@@ -161,7 +159,6 @@ class Capture:
             try:
                 self.source.close()
             finally:
-                self.first_frame.set()
                 for sub in self._subs:
                     sub.close()
 
@@ -178,8 +175,3 @@ class Capture:
     @property
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
-
-    def wait_started(self, timeout_s: float) -> bool:
-        """True once the first frame arrived or the capture ended."""
-        return self.first_frame.wait(timeout_s)
-

@@ -26,7 +26,7 @@ import shutil
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -147,7 +147,6 @@ class RecordingSummary:
     """Frames the writer's queue had no room for (the disk fell behind)."""
     capture: CaptureStats
     write_error: str | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
 
     @property
     def error(self) -> str | None:
