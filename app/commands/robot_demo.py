@@ -35,8 +35,8 @@ def run(args: argparse.Namespace) -> int:
     result = run_demo(args.seed, floor_method=args.floor, realtime=args.realtime, out_dir=args.out,
                       params=load_params("rgbd", None, args.preset))
     s = result.summary
-    print(f"robot-demo: seed {args.seed}, {len(result.scene)} frames, {len(s.records)} tracked "
-          f"({s.skipped} skipped), {result.received} guide messages received by the robot", file=sys.stderr)
+    print(f"robot-demo: seed {args.seed}, {len(result.scene)} frames; {s.line()}; {result.received} guide messages "
+          f"received by the robot", file=sys.stderr)
     print("\n".join(result.target_lines()), file=sys.stderr)
     if result.files:
         print(f"robot-demo: wrote {', '.join(str(p) for p in result.files.values())}", file=sys.stderr)
