@@ -43,7 +43,8 @@ class RobotParams:
                                    doc="Turn rate per radian of heading error. Larger: points at the target faster.")
     dead_band_m: float = param(0.03, unit="m", lo=0.0, hi=0.5, step=0.005, symbol="d_0", group="controller",
                                doc="Distances to the target below this are ignored (the paper's controller "
-                                   "omitted small deviations). Larger: calmer, but stops further from the target.")
+                                   "omitted small deviations; it gives no value). Larger: calmer, but stops further "
+                                   "from the target.")
     control_dt_s: float = param(0.01, unit="s", lo=0.001, hi=0.2, step=0.001, group="controller",
                                 doc="Control and integration step between guide messages.")
 
