@@ -154,7 +154,8 @@ def test_cli_floor_homography_and_plane(tmp_path: Path, capsys: pytest.CaptureFi
     h = load_calibration(tmp_path / "home" / "floor" / "desk.json")
     u, v = scene.cam.project(scene.to_camera(np.array([[0.6, 0.4, 0.0]])))[0]
     assert h.to_floor(u, v) == pytest.approx((0.6, 0.4), abs=2e-3)
-    assert main(["floor", "--sequence", str(seq), "--points", points, "--plane", "--out", str(tmp_path / "p.json")]) == 0
+    assert main(["floor", "--sequence", str(seq), "--points", points, "--plane",
+                 "--out", str(tmp_path / "p.json")]) == 0
     plane = load_calibration(tmp_path / "p.json")
     # The plane fitted to the whole frame is the box top or the floor 6 cm below: either way parallel.
     top = scene.to_camera(np.array([[0.3, 0.2, 0.0]]))[0]

@@ -99,7 +99,8 @@ def test_designated_path_geometry() -> None:
     corners = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
     path = rounded_path(corners, 0.1)
     steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
-    assert steps.max() <= 0.0021 and distance_to_path(np.array([[0.5, 0.0], [1.0, 0.5]]), path) == pytest.approx([0, 0], abs=1e-4)
+    assert steps.max() <= 0.0021
+    assert distance_to_path(np.array([[0.5, 0.0], [1.0, 0.5]]), path) == pytest.approx([0, 0], abs=1e-4)
     # The corner is cut by r(√2 − 1) at the bisector.
     assert distance_to_path(np.array([[1.0, 0.0]]), path)[0] == pytest.approx(0.1 * (math.sqrt(2) - 1), abs=2e-3)
 

@@ -22,8 +22,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--frame", type=int, default=0, help="frame whose depth the plane is fitted to (default 0)")
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--out", type=Path, metavar="FLOOR.json", help="write the calibration here")
-    where.add_argument("--session", metavar="NAME", help="keep it as this session's calibration (<home>/floor/NAME.json)")
-    p.add_argument("--home", type=Path, default=None, help="data directory for --session (default: $CTRACK_HOME, else ./ctrack-data)")
+    where.add_argument("--session", metavar="NAME",
+                       help="keep it as this session's calibration (<home>/floor/NAME.json)")
+    p.add_argument("--home", type=Path, default=None,
+                   help="data directory for --session (default: $CTRACK_HOME, else ./ctrack-data)")
     p.set_defaults(run=run)
 
 

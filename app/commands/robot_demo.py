@@ -20,7 +20,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the figures as one JSON object on stdout")
     p.add_argument("--out", type=Path, metavar="DIR", help="write figure11c.png, figures.json, guide.jsonl, robot.csv")
     p.add_argument("--floor", default="plane", choices=("plane", "homography"),
-                   help="floor mapping: the depth-fitted plane anchored by the clicks (default) or the clicks' homography")
+                   help="floor mapping: the depth-fitted plane anchored by the clicks (default) or the clicks' "
+                        "homography")
     p.add_argument("--preset", default="default", help="rgbd parameter preset (default, paper)")
     p.add_argument("--realtime", action="store_true",
                    help="replay at 30 fps through the capture thread (frames skipped when the tracker is late) "

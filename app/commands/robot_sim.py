@@ -53,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
             pose, n = server.snapshot()
             if pose is not None:
                 tgt = "none" if pose.target_m is None else f"({pose.target_m[0]:.3f}, {pose.target_m[1]:.3f})"
-                dist = "" if pose.target_m is None else f", {100 * math.dist(pose.target_m, (pose.x_m, pose.y_m)):.1f} cm away"
+                away_cm = 0.0 if pose.target_m is None else 100 * math.dist(pose.target_m, (pose.x_m, pose.y_m))
+                dist = "" if pose.target_m is None else f", {away_cm:.1f} cm away"
                 print(f"robot-sim: t {pose.t:.2f} s | {n} messages | at ({pose.x_m:.3f}, {pose.y_m:.3f}) heading "
                       f"{math.degrees(pose.heading_rad):.0f}° | target {tgt}{dist}", file=sys.stderr, flush=True)
     except KeyboardInterrupt:

@@ -103,7 +103,8 @@ class LiveSummary:
         lat = (f"latency p50 {percentile(self.latencies_ms, 50):.1f} ms, p99 {percentile(self.latencies_ms, 99):.1f} ms"
                if self.latencies_ms else "no frame tracked")
         return (f"live: tracked {len(self.records)} of {self.frames_from_source} frame(s) at {self.fps:.1f} fps "
-                f"({self.skipped} skipped while the tracker was busy, {self.source_dropped} dropped by the source); {lat}")
+                f"({self.skipped} skipped while the tracker was busy, {self.source_dropped} dropped by the source); "
+                f"{lat}")
 
 
 class LiveTracker:
@@ -152,7 +153,8 @@ class LiveTracker:
     def _message(self, frame: Any, result: StepResult) -> GuideMessage:
         xyz, floor = locate(result.box_xywh, frame.depth_m, self.source.intrinsics, self.floor)
         latency_ms = (time.perf_counter() - frame.received_s) * 1e3
-        return GuideMessage(frame.timestamp_s, frame.frame_id, state_of(result), result.box_xywh, xyz, floor, latency_ms)
+        return GuideMessage(frame.timestamp_s, frame.frame_id, state_of(result), result.box_xywh, xyz, floor,
+                            latency_ms)
 
     def _lockstep_frames(self) -> Iterator[CapturedFrame]:
         try:

@@ -70,7 +70,8 @@ class DemoResult:
     def target_lines(self) -> list[str]:
         f = self.figures
         checks = [
-            ("tracking deviation p95", f["tracking_deviation_cm"]["p95"], "cm", "<", TARGETS["tracking_deviation_cm.p95"]),
+            ("tracking deviation p95", f["tracking_deviation_cm"]["p95"], "cm", "<",
+             TARGETS["tracking_deviation_cm.p95"]),
             ("robot deviation p50", f["robot_deviation_cm"]["p50"], "cm", "<", TARGETS["robot_deviation_cm.p50"]),
             ("re-acquired after the book lifts", f["reacquired_frames"], "frames", "<=", TARGETS["reacquired_frames"]),
             ("frame-to-message latency p99", f["latency_ms"]["p99"], "ms", "<=", TARGETS["latency_ms.p99"]),
@@ -78,7 +79,10 @@ class DemoResult:
         out = []
         for name, value, unit, op, bound in checks:
             ok = value is not None and (value < bound if op == "<" else value <= bound)
-            shown = "never" if value is None else f"{value:.1f} {unit}" if isinstance(value, float) else f"{value} {unit}"
+            if value is None:
+                shown = "never"
+            else:
+                shown = f"{value:.1f} {unit}" if isinstance(value, float) else f"{value} {unit}"
             out.append(f"  {'met   ' if ok else 'MISSED'} {name}: {shown} (target {op} {bound:g} {unit})")
         return out
 

@@ -119,8 +119,9 @@ class PTBWriter:
         meta["format"] = self.fmt
         meta["ctrack"] = {
             "source": self.source_uri, "device": self.source_info,
-            "intrinsics": None if k is None else {"origin": k.origin, "width": k.width, "height": k.height,
-                                                  "convention": "continuous pixel coordinates (pixel c spans [c, c+1))"},
+            "intrinsics": None if k is None else {
+                "origin": k.origin, "width": k.width, "height": k.height,
+                "convention": "continuous pixel coordinates (pixel c spans [c, c+1))"},
             "first_timestamp_us": t0, "capture": self.capture,
         }
         return meta

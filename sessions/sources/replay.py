@@ -29,9 +29,10 @@ def sequence_intrinsics(seq: Sequence) -> CameraIntrinsics | None:
         return CameraIntrinsics(kinect.fx_px, kinect.fy_px, kinect.cx_px, kinect.cy_px, w, h, "synthetic sensor model")
     source = getattr(seq, "source", None)
     model = source.get("kinect") if isinstance(source, dict) else None
-    if isinstance(model, dict) and all(isinstance(model.get(f), (int, float)) for f in ("fx_px", "fy_px", "cx_px", "cy_px")):
-        return CameraIntrinsics(float(model["fx_px"]), float(model["fy_px"]), float(model["cx_px"]), float(model["cy_px"]),
-                                w, h, "synthetic sensor model")
+    keys = ("fx_px", "fy_px", "cx_px", "cy_px")
+    if isinstance(model, dict) and all(isinstance(model.get(f), (int, float)) for f in keys):
+        fx, fy, cx, cy = (float(model[f]) for f in keys)
+        return CameraIntrinsics(fx, fy, cx, cy, w, h, "synthetic sensor model")
     return None
 
 
@@ -79,5 +80,6 @@ class ReplaySource(Source):
         colour = self.seq.load_colour(index)
         depth = self.seq.load_depth(index)
         self._delivered += 1
-        return CapturedFrame(index=self._delivered - 1, frame_id=index, timestamp_s=self._times_s[index], colour_bgr=colour,
+        return CapturedFrame(index=self._delivered - 1, frame_id=index, timestamp_s=self._times_s[index],
+                             colour_bgr=colour,
                              depth_m=depth, received_s=time.perf_counter())

@@ -43,12 +43,30 @@ import numpy as np
 import numpy.typing as npt
 
 from sessions.frames import ABSENT, GroundTruth, Sequence
-from sessions.synthetic.geometry import Intrinsics, PlaneView, index_homography, rasterise, texture_homography, view_plane
-from sessions.synthetic.kinect import HEIGHT, WIDTH, KinectParams, bank_slice, colour_noise_bank, expose_colour, measure_depth, noise_bank
+from sessions.synthetic.geometry import (
+    Intrinsics,
+    PlaneView,
+    index_homography,
+    rasterise,
+    texture_homography,
+    view_plane,
+)
+from sessions.synthetic.kinect import (
+    HEIGHT,
+    WIDTH,
+    KinectParams,
+    bank_slice,
+    colour_noise_bank,
+    expose_colour,
+    measure_depth,
+    noise_bank,
+)
 from sessions.synthetic.motion import smoothstep
 from sessions.synthetic.textures import Texture, TextureSource, default_texture_dir
 
 FloatArray = npt.NDArray[np.float64]
+#: (colour BGR, depth m, labels) of one rendered frame.
+Rendered = tuple[npt.NDArray[np.uint8], npt.NDArray[np.float32], npt.NDArray[np.uint8]]
 
 FPS = 30.0
 BOX_SIZE_M = (0.8, 0.6)
@@ -227,8 +245,7 @@ class RobotScene(Sequence):
         t = np.arange(n) / FPS
         s = np.where(t < t_arrive, s1(t - spec.rest_s), s_occ + s2(t - t_resume))
         self._n = n
-        self.target_floor_m = np.stack([np.interp(s, s_path, self.path_m[:, 0]), np.interp(s, s_path, self.path_m[:, 1])],
-                                       axis=1)
+        self.target_floor_m = np.stack([np.interp(s, s_path, self.path_m[:, k]) for k in (0, 1)], axis=1)
         self.events = {"moving to the book": (int(spec.rest_s * FPS), int(t_arrive * FPS)),
                        "book over the object": (int(t_book_in * FPS), int(t_clear * FPS)),
                        "moving on": (int(t_resume * FPS), int((t_resume + d2) * FPS))}
@@ -258,10 +275,11 @@ class RobotScene(Sequence):
             _Plane(LABEL_FLOOR, np.array([bw / 2, bh / 2 + 0.3, -hb]), np.stack([ex, ey, ez], axis=1), (4.0, 4.0),
                    texture=floor_tex),
             _Plane(LABEL_BOX, np.array([bw / 2, bh / 2, 0.0]), np.stack([ex, ey, ez], axis=1), (bw, bh), BOX_TOP_BGR),
-            _Plane(LABEL_BOX, np.array([bw / 2, 0.0, -hb / 2]), np.stack([ex, ez, -ey], axis=1), (bw, hb), BOX_SIDE_BGR),
-            _Plane(LABEL_BOX, np.array([bw / 2, bh, -hb / 2]), np.stack([ex, ez, ey], axis=1), (bw, hb), BOX_SIDE_BGR),
-            _Plane(LABEL_BOX, np.array([0.0, bh / 2, -hb / 2]), np.stack([ey, ez, -ex], axis=1), (bh, hb), BOX_SIDE_BGR),
-            _Plane(LABEL_BOX, np.array([bw, bh / 2, -hb / 2]), np.stack([ey, ez, ex], axis=1), (bh, hb), BOX_SIDE_BGR),
+            # The four sides: centre, (along, up, outward normal), size.
+            _Plane(LABEL_BOX, np.array([bw / 2, 0.0, -hb / 2]), np.stack([ex, ez, -ey], 1), (bw, hb), BOX_SIDE_BGR),
+            _Plane(LABEL_BOX, np.array([bw / 2, bh, -hb / 2]), np.stack([ex, ez, ey], 1), (bw, hb), BOX_SIDE_BGR),
+            _Plane(LABEL_BOX, np.array([0.0, bh / 2, -hb / 2]), np.stack([ey, ez, -ex], 1), (bh, hb), BOX_SIDE_BGR),
+            _Plane(LABEL_BOX, np.array([bw, bh / 2, -hb / 2]), np.stack([ey, ez, ex], 1), (bh, hb), BOX_SIDE_BGR),
         ]
         corners_w = np.array([[0, 0, 0], [bw, 0, 0], [bw, bh, 0], [0, bh, 0]], dtype=np.float64)
         self.box_corners_px = self.cam.project(self.to_camera(corners_w))
@@ -276,9 +294,9 @@ class RobotScene(Sequence):
         #: Fraction of the object's outline hidden (by the book), per frame.
         self.occluded = np.asarray(occluded)
         self._lock = threading.Lock()
-        self._background: tuple[npt.NDArray[np.uint8], npt.NDArray[np.float32], npt.NDArray[np.uint8]] | None = None
+        self._background: Rendered | None = None
         self._banks: tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8]] | None = None
-        self._cache: tuple[int, tuple[npt.NDArray[np.uint8], npt.NDArray[np.float32], npt.NDArray[np.uint8]]] | None = None
+        self._cache: tuple[int, Rendered] | None = None
 
     # ------------------------------------------------------------ geometry
 
@@ -328,8 +346,8 @@ class RobotScene(Sequence):
             normal = (pts - c) / r
             inside = hit & (np.einsum("hwk,k->hw", np.where(hit[..., None], normal, 0.0), up_c) >= 0.0)
         light = self.r_cw @ np.array([0.3, -0.2, 1.0]) / np.linalg.norm([0.3, -0.2, 1.0])
-        shade = np.where(inside, np.clip(np.einsum("hwk,k->hw", np.where(inside[..., None], normal, 0.0), light), 0.0, 1.0),
-                         0.0).astype(np.float32)
+        lambert = np.einsum("hwk,k->hw", np.where(inside[..., None], normal, 0.0), light)
+        shade = np.where(inside, np.clip(lambert, 0.0, 1.0), 0.0).astype(np.float32)
         invz = np.where(inside, 1.0 / np.where(inside, tau, 1.0), 0.0).astype(np.float32)
         return (c0, r0, c1, r1), inside, invz, shade
 
@@ -394,7 +412,8 @@ class RobotScene(Sequence):
             x0, y0, x1, y1 = view.bbox()
             tex = plane.texture.level_for(max(x1 - x0, y1 - y0))
             h = index_homography(texture_homography(view, (tex.shape[1], tex.shape[0])), (c0, r0))
-            patch = cv2.warpPerspective(tex, h, (c1 - c0, r1 - r0), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            patch = cv2.warpPerspective(tex, h, (c1 - c0, r1 - r0), flags=cv2.INTER_LINEAR,
+                                        borderMode=cv2.BORDER_REPLICATE)
             colour[r0:r1, c0:c1][win] = patch[win]
         else:
             colour[r0:r1, c0:c1][win] = plane.flat_bgr
@@ -402,7 +421,7 @@ class RobotScene(Sequence):
         labels[r0:r1, c0:c1][win] = plane.label
         return r0, r1
 
-    def _render_background(self) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float32], npt.NDArray[np.uint8]]:
+    def _render_background(self) -> Rendered:
         colour = np.zeros((HEIGHT, WIDTH, 3), np.uint8)
         invz = np.zeros((HEIGHT, WIDTH), np.float32)
         labels = np.zeros((HEIGHT, WIDTH), np.uint8)
@@ -412,7 +431,7 @@ class RobotScene(Sequence):
             raise ValueError("robot scene: the floor does not cover the camera's view")
         return colour, invz, labels
 
-    def render(self, index: int) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float32], npt.NDArray[np.uint8]]:
+    def render(self, index: int) -> Rendered:
         """(colour BGR, depth m with the Kinect model, labels) of frame ``index``; the last one is cached."""
         if not 0 <= index < self._n:
             raise IndexError(f"{self.path}: frame {index} out of range 0..{self._n - 1}")
