@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 import viser
 
-from app.web import sessions_ui
+from app.web import sessions_ui, wsguard
 from app.web.context import EXTENSION_MODULES, PANELS, AppContext, ClientView, ServeConfig
 from sessions.store import Store
 
@@ -101,6 +101,7 @@ class Server:
 
     def _start(self, args: argparse.Namespace | None) -> None:
         config = self.config
+        wsguard.install()  # a malformed client message is one console line, not a traceback
         self.store = Store(config.home)
         # Runs left RUNNING by a killed server or CLI would otherwise show as in progress forever.
         self.orphaned_runs = self.store.fail_orphaned_runs()

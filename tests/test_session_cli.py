@@ -161,7 +161,7 @@ def test_new_from_an_archive_keeps_a_copy(tmp_path: Path, seq: Path, capsys: pyt
     with tarfile.open(linked, "w:gz") as t:
         t.add(seq, arcname=seq.name)
     code, _, err = _run(capsys, "session", "new", "bad", "--sequence", str(linked), "--home", str(home))
-    assert code == 2 and "is a link to an absolute path" in err
+    assert code == 2 and "is a link (not allowed" in err
     archive = tmp_path / "up.tar.gz"
     with tarfile.open(archive, "w:gz", dereference=True) as t:
         t.add(seq, arcname=seq.name)

@@ -11,7 +11,8 @@ import pytest
 
 from app.web import sessions_ui
 from app.web.context import AppContext, ServeConfig
-from app.web.zipimport import ArchiveError
+from sessions.archive import ArchiveError
+from sessions.errors import DatasetError
 from sessions.frames import Frame, GroundTruth
 from sessions.readers import write_sequence
 from sessions.store import Store
@@ -59,6 +60,14 @@ def test_create_from_folder_imports_gt_and_names_uniquely(ctx):
         sessions_ui.create_from_folder(ctx, "bad name!", "data/seqB", "tab-1")
 
 
+def _staged(ctx, name: str, data: bytes) -> Path:
+    """Where DiskUpload leaves a received upload: a private folder in the data directory."""
+    folder = ctx.store.home / f".upload-{name}"
+    folder.mkdir(parents=True)
+    (folder / name).write_bytes(data)
+    return folder / name
+
+
 def test_create_from_zip_and_corrupt_zip(ctx, tmp_path):
     seq = _write(tmp_path / "zipsrc" / "walk")
     buf = io.BytesIO()
@@ -66,16 +75,42 @@ def test_create_from_zip_and_corrupt_zip(ctx, tmp_path):
         for p in seq.rglob("*"):
             if p.is_file():
                 zf.write(p, Path("walk") / p.relative_to(seq))
-    name = sessions_ui.create_from_zip(ctx, "", "walk.zip", buf.getvalue(), "tab-1")
+    name = sessions_ui.create_from_zip(ctx, "", "walk.zip", _staged(ctx, "walk.zip", buf.getvalue()), "tab-1")
     assert name == "walk"
     info = ctx.store.get_session(name)
     assert Path(info.sequence_path).is_relative_to(ctx.store.home)  # the store keeps its own copy
     assert ctx.store.get_annotation(name, 0).box == BoxXYWH(4, 5, 10, 8)
-    leftovers = [p.name for p in ctx.store.home.iterdir() if p.name.startswith(".upload-")]
-    assert leftovers == []
-    with pytest.raises(ArchiveError, match="bad.zip: not a readable zip"):
-        sessions_ui.create_from_zip(ctx, "x", "bad.zip", b"PK\x03\x04garbage", "tab-1")
+    # Unpacked once, straight into the import area: no staging copy of the frames anywhere else.
+    copies = [p for p in ctx.store.home.rglob("000000.png") if "colour" in p.parts]
+    assert copies == [Path(info.sequence_path) / "colour" / "000000.png"]
+    with pytest.raises(ArchiveError, match="^bad.zip: not a readable zip"):
+        sessions_ui.create_from_zip(ctx, "x", "bad.zip", _staged(ctx, "bad.zip", b"PK\x03\x04garbage"), "tab-1")
     assert "x" not in sessions_ui.session_names(ctx)
+
+
+def test_upload_errors_never_name_the_servers_folders(ctx, tmp_path):
+    """A nested archive, or one whose content is no sequence: the message names paths inside the upload."""
+    for filename, members, expected in [
+        ("nested.zip", {"seq/inner.zip": b"PK\x05\x06" + bytes(18)},
+         "^nested.zip: member 'seq/inner.zip' is itself an archive"),
+        ("notes.zip", {"notes/readme.txt": b"hello"}, "^notes.zip/notes: unrecognised sequence layout"),
+    ]:
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w") as zf:
+            for member, data in members.items():
+                zf.writestr(member, data)
+        with pytest.raises(DatasetError, match=expected) as err:
+            sessions_ui.create_from_zip(ctx, "", filename, _staged(ctx, filename, buf.getvalue()), "tab-1")
+        assert str(ctx.store.home) not in str(err.value) and "imports" not in str(err.value)
+    assert sessions_ui.session_names(ctx) == ()
+
+
+def test_symlinks_leading_outside_the_data_root_are_not_listed(ctx, tmp_path):
+    root = tmp_path / "data"
+    (root / "elsewhere").symlink_to(tmp_path / "outside" / "seqC")
+    (root / "inside").symlink_to(root / "seqB")
+    listed = sessions_ui.dataset_folders(ctx)
+    assert "data/elsewhere" not in listed and "data/inside" in listed
 
 
 @pytest.mark.parametrize("fmt", sessions_ui.EXPORT_FORMATS)

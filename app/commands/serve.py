@@ -28,6 +28,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--data-root", type=Path, action="append", default=None, metavar="DIR",
                    help="folder whose dataset folders the browser may open (repeatable; default: the shared "
                    "data folder if present, and the data directory)")
+    from app.web.zipimport import DEFAULT_MAX_UPLOAD_MB
+
+    p.add_argument("--max-upload-mb", type=float, default=DEFAULT_MAX_UPLOAD_MB, metavar="MB",
+                   help=f"largest archive the browser may upload (default {DEFAULT_MAX_UPLOAD_MB:g} MiB)")
     p.add_argument("--rerun", action="store_true",
                    help="also serve rerun's web viewer; every completed tracker run streams to it")
     p.add_argument("--rerun-port", type=int, default=None, metavar="P",
@@ -46,6 +50,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from app.server import serve
     from app.web.context import ServeConfig
+    from app.web.zipimport import UploadLimits
     from sessions.store import default_home
 
     home = (args.home or default_home()).resolve()
@@ -67,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
         data_roots=tuple(Path(r).resolve() for r in roots),
         session=args.session,
         sequence=args.sequence,
+        max_upload_mb=UploadLimits(args.max_upload_mb).max_upload_mb,  # range-checked
     )
     serve(config, args)
     return 0

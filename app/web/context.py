@@ -55,6 +55,7 @@ from app.running import FrameCache
 from app.web import render
 from app.web.events import Event, EventBus, LatencyStats, Topic
 from app.web.framecache import DisplayCache, enhance_function
+from app.web.zipimport import DEFAULT_MAX_UPLOAD_MB
 from sessions.annotator import Annotator
 from sessions.frames import Sequence
 from sessions.store.types import Origin
@@ -95,6 +96,7 @@ class ServeConfig:
     data_roots: tuple[Path, ...] = ()
     session: str | None = None
     sequence: Path | None = None
+    max_upload_mb: float = DEFAULT_MAX_UPLOAD_MB
 
 
 class AppContext:

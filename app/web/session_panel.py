@@ -3,7 +3,10 @@ synthetic scenario), export its ground truth."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from app.web.context import ClientView, Panel
+from app.web.zipimport import DiskUpload
 
 class SessionPanel(Panel):
     """Pick a session, create one (dataset folder under the data roots, uploaded zip, synthetic), export."""
@@ -44,16 +47,19 @@ class SessionPanel(Panel):
             name = sui.create_from_folder(ctx, self.name.value, str(self.folder.value), view.author, import_gt=self.with_gt.value)
             self._created(name)
 
-        @self.upload.on_upload
         @view.guarded("Cannot import archive")
-        def _(_) -> None:
-            f = self.upload.value
-            note = view.client.add_notification("Importing", f.name, loading=True, with_close_button=False)
+        def import_upload(filename: str, archive: Path) -> None:
+            note = view.client.add_notification("Importing", filename, loading=True, with_close_button=False)
             try:
-                name = sui.create_from_zip(ctx, self.name.value, f.name, f.content, view.author, import_gt=self.with_gt.value)
+                name = sui.create_from_zip(ctx, self.name.value, filename, archive, view.author,
+                                           import_gt=self.with_gt.value)
             finally:
                 note.remove()
             self._created(name)
+
+        # Received to disk under a size cap, not into memory (see app.web.zipimport).
+        self.receiver = DiskUpload(self.upload, ctx.store.home, int(ctx.config.max_upload_mb * 2**20), import_upload,
+                                   lambda why: view.notify_error("Upload refused", why))
 
         @self.synth.on_click
         @view.guarded("Cannot create session")
@@ -79,6 +85,9 @@ class SessionPanel(Panel):
                         colour="yellow" if done.notes else None, seconds=12.0 if done.notes else 3.0)
 
         self.on_session()
+
+    def close(self) -> None:
+        self.receiver.close()
 
     def _created(self, name: str) -> None:
         self.view.ctx.open_session(name)

@@ -1,23 +1,21 @@
 """Session creation and export for the web tool: what the Session tab and ``ctrack serve`` start-up do.
 
 Dataset folders offered in the browser come only from the server's configured data roots (listed
-on the server; the browser picks from that list, it never sends a path), uploads are extracted by
-:mod:`app.web.zipimport` into the store's import area, and the bundled demo is a synthetic Kinect
-scenario written into the data directory the first time it is needed.
+on the server; the browser picks from that list, it never sends a path), uploads are received to disk
+by :mod:`app.web.zipimport` and unpacked by the store into its import area, and the bundled demo is a
+synthetic Kinect scenario written into the data directory the first time it is needed.
 """
 
 from __future__ import annotations
 
 import io
 import re
-import shutil
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 from app.web.context import AppContext
-from app.web.zipimport import ZipLimits, safe_extract, sequence_root
+from app.web.zipimport import client_facing
 from sessions.errors import DatasetError
 from sessions.gtio import FORMATS as EXPORT_FORMATS_ALL
 from sessions.gtio import export_gt as _export
@@ -52,11 +50,15 @@ def dataset_folders(ctx: AppContext) -> tuple[str, ...]:
         if not root.is_dir():
             continue
         frontier = [root]
+        real_root = root.resolve()
         for _ in range(_SCAN_DEPTH):
             nxt = []
             for d in frontier:
                 try:
-                    children = sorted(p for p in d.iterdir() if p.is_dir() and not p.name.startswith("."))
+                    # A symlink leading outside the root is not offered: resolve_dataset refuses it, and
+                    # its name would tell the browser about folders it may not open.
+                    children = sorted(p for p in d.iterdir() if p.is_dir() and not p.name.startswith(".")
+                                      and p.resolve().is_relative_to(real_root))
                 except OSError:
                     continue
                 for c in children:
@@ -99,16 +101,15 @@ def create_from_folder(ctx: AppContext, name: str, label: str, author: str, *, i
 
 
 def create_from_zip(
-    ctx: AppContext, name: str, filename: str, content: bytes, author: str, limits: ZipLimits | None = None, *, import_gt: bool = True
+    ctx: AppContext, name: str, filename: str, archive: Path, author: str, *, import_gt: bool = True
 ) -> str:
-    """Extract the upload safely, then hand the folder to the store (which keeps its own copy)."""
+    """A session on the uploaded archive ``archive`` (received as ``filename``): the store unpacks it
+    into its own import area; errors name files inside the upload, never the server's folders."""
     name = _name_for(ctx, name, Path(filename).stem)
-    staging = Path(tempfile.mkdtemp(prefix=".upload-", dir=ctx.store.home))
     try:
-        folder = safe_extract(content, staging / "x", archive_name=filename, limits=limits)
-        ctx.store.import_sequence(name, sequence_root(folder), import_gt=import_gt, author=author)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+        ctx.store.import_sequence(name, archive, import_gt=import_gt, author=author)
+    except DatasetError as err:
+        raise client_facing(err, ctx.store.home, archive, filename) from None
     return name
 
 

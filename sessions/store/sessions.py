@@ -7,11 +7,9 @@ import json
 import os
 import shutil
 import sqlite3
-import tarfile
 import tempfile
 import time
 import uuid
-import zipfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -240,25 +238,10 @@ class Sessions:
 
 
 def _extract_archive(src: Path, dest: Path) -> None:
-    """Unpack a zip or tar archive into ``dest``; members that would land outside ``dest`` (absolute
-    paths, ``..``, links out of the tree, devices) are refused rather than written."""
-    try:
-        if zipfile.is_zipfile(src):
-            with zipfile.ZipFile(src) as z:
-                root = dest.resolve()
-                for info in z.infolist():
-                    target = (dest / info.filename).resolve()
-                    if not target.is_relative_to(root):
-                        raise DatasetError(src, f"archive member {info.filename!r} points outside the archive folder")
-                z.extractall(dest)
-        elif tarfile.is_tarfile(src):
-            with tarfile.open(src) as t:
-                t.extractall(dest, filter="data")
-        else:
-            raise DatasetError(src, "not a readable archive (expected .zip, .tar, .tar.gz, .tar.bz2 or .tar.xz)")
-    except (zipfile.BadZipFile, tarfile.TarError, EOFError, OSError) as err:
-        # tarfile's "data" filter raises TarError subclasses for members pointing out of the tree.
-        raise DatasetError(src, f"cannot extract archive ({err})") from None
+    """Unpack a zip or tar archive into ``dest`` with the limits and checks of :mod:`sessions.archive`."""
+    from sessions.archive import extract_archive
+
+    extract_archive(src, dest)
 
 
 def _stamped(labels: Mapping[int, Label], author: str, now: float) -> dict[int, Annotation | None]:
