@@ -50,6 +50,12 @@ def main(argv: list[str] | None = None) -> int:
     except (DatasetError, StoreError, ValueError, FileNotFoundError) as err:
         print(f"ctrack {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:
+        # The readers name their files themselves; this is the backstop for what the OS refuses elsewhere
+        # (an output folder this user cannot write, a full disk): one line naming the file, not a traceback.
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"ctrack {args.command}: error: {where}{err.strerror or err}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"ctrack {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -36,7 +36,7 @@ from typing import Any
 
 from sessions.errors import DatasetError, StoreError
 from sessions.frames import GTState, Sequence
-from sessions.readers._common import parse_box_lines, read_text_lines
+from sessions.readers._common import not_a_file, parse_box_lines, parse_json, read_text_lines, shown_value
 from sessions.readers.vot import read_tag
 from sessions.store.types import Annotation, Edit, Label, Origin
 from tracker.types import BoxXYWH
@@ -92,8 +92,9 @@ def read_gt(path: Path | str, format: str, n_frames: int) -> dict[int, Label | A
     p = Path(path)
     if format not in FORMATS:
         raise ValueError(f"GT format {format!r}: expected one of {', '.join(FORMATS)}")
-    if not p.is_file():
-        raise DatasetError(p, "is a folder, not a GT file" if p.is_dir() else "GT file does not exist")
+    why = not_a_file(p)
+    if why is not None:
+        raise DatasetError(p, f"{why} (expected a GT file)")
     try:
         if format == "json":
             return _read_json(p, n_frames)
@@ -143,11 +144,7 @@ _JSON_KEYS = {"frame", "box", "occluded", "out_of_view", "origin", "keyframe", "
 
 def _read_json(p: Path, n_frames: int) -> dict[int, Label | Annotation]:
     # The readers' line reader: same missing-file/encoding errors; JSON error line numbers still hold.
-    text = "\n".join(read_text_lines(p))
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise DatasetError(p, f"invalid JSON ({err.msg}, column {err.colno})", line=err.lineno) from None
+    doc = parse_json(p, "\n".join(read_text_lines(p)))
     if not isinstance(doc, dict) or doc.get("format") != JSON_FORMAT_ID:
         raise DatasetError(p, f'not a ctrack GT file (expected an object with "format": "{JSON_FORMAT_ID}")')
     if doc.get("version") != JSON_VERSION:
@@ -171,10 +168,9 @@ def _read_json(p: Path, n_frames: int) -> dict[int, Label | Annotation]:
         try:
             box = e["box"]
             if box is not None:
-                if not isinstance(box, list) or len(box) != 4 or not all(
-                        isinstance(v, (int, float)) and not isinstance(v, bool) for v in box):
-                    raise ValueError(f"box: expected [x, y, w, h] numbers or null, got {box!r}")
-                box = BoxXYWH(*(float(v) for v in box))
+                if not isinstance(box, list) or len(box) != 4:
+                    raise ValueError(f"box: expected [x, y, w, h] numbers or null, got {shown_value(box)}")
+                box = BoxXYWH(*(_finite(v, "box") for v in box))
             try:
                 origin = Origin(e["origin"])
             except ValueError:
@@ -182,14 +178,24 @@ def _read_json(p: Path, n_frames: int) -> dict[int, Label | Annotation]:
             label = Label(box, e["occluded"], e["out_of_view"], origin, e["keyframe"])
             if not isinstance(e["author"], str):
                 raise ValueError(f"author: expected a string, got {e['author']!r}")
-            t = e["updated_at"]
-            if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
-                raise ValueError(f"updated_at: expected seconds since 1970, got {t!r}")
+            t = _finite(e["updated_at"], "updated_at (seconds since 1970)")
         except ValueError as err:
             raise DatasetError(p, f"{where}: {err}", frame=f) from None
         out[f] = Annotation(f, label.box, label.occluded, label.out_of_view, label.origin, label.keyframe,
                             e["author"], float(t))
     return out
+
+
+def _finite(v: Any, what: str) -> float:
+    """A JSON number as a finite float; anything else (a bool, a string, an integer too big for a
+    float, which ``float()`` refuses with OverflowError) is a ValueError naming ``what``."""
+    try:
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(f := float(v)):
+            return f
+    except OverflowError:
+        pass
+    raise ValueError(f"{what}: expected a finite number, got {shown_value(v)}")
+
 
 
 # ---- writing ----------------------------------------------------------------------------------

@@ -6,18 +6,14 @@ format ctrack reads is 0-based. ``origin`` is the dataset's ``Sequence.gt_origin
 
 from __future__ import annotations
 
-import math
 import os
-import re
 import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 
 from sessions.errors import DatasetError
-from sessions.readers._common import read_text_lines
+from sessions.readers._common import not_a_file, parse_box_lines, read_text_lines
 from tracker.types import BoxXYWH
-
-_SPLIT = re.compile(r"[,\t ]+")
 
 
 def format_line(box: BoxXYWH | None, origin: int) -> str:
@@ -47,29 +43,17 @@ def write_results(path: Path, boxes: Iterable[BoxXYWH | None], origin: int) -> N
 
 
 def read_results(path: Path, origin: int, n_frames: int | None = None) -> list[BoxXYWH | None]:
-    """Parse a result file; errors name the file and line. Fewer lines than frames is an error when
-    ``n_frames`` is given (a results file must cover the whole sequence)."""
+    """Parse a result file by the GT readers' own rule (:func:`~sessions.readers._common.parse_box_lines`:
+    four numbers a line, all-NaN = absent; a partly NaN or infinite box, a wrong field count or a blank
+    line is an error naming the file and line). Fewer lines than frames is an error when ``n_frames`` is
+    given (a results file must cover the whole sequence)."""
     path = Path(path)
-    if not path.is_file():
-        raise DatasetError(path, "results file not found")
-    boxes: list[BoxXYWH | None] = []
-    for lineno, raw in enumerate(read_text_lines(path), start=1):
-        line = raw.strip()
-        if not line:
-            continue
-        parts = _SPLIT.split(line)
-        if len(parts) < 4:
-            raise DatasetError(path, f"expected 4 values x,y,w,h, got {len(parts)}: {line!r}", line=lineno)
-        try:
-            x, y, w, h = (float(p) for p in parts[:4])
-        except ValueError:
-            raise DatasetError(path, f"expected numbers x,y,w,h, got {line!r}", line=lineno) from None
-        if any(math.isnan(v) for v in (x, y, w, h)):
-            boxes.append(None)
-            continue
-        if w <= 0 or h <= 0:
-            raise DatasetError(path, f"expected positive width and height, got w={w}, h={h}", line=lineno)
-        boxes.append(BoxXYWH(x - origin, y - origin, w, h))
+    why = not_a_file(path)
+    if why is not None:
+        raise DatasetError(path, "results file not found" if why == "missing" else f"{why} (expected a results file)")
+    lines = read_text_lines(path)
+    boxes = parse_box_lines(path, lines, n_frames=len(lines) if n_frames is None else n_frames, origin=origin,
+                            field_counts=(4,), allow_nan=True)
     if n_frames is not None and len(boxes) != n_frames:
         raise DatasetError(path, f"expected {n_frames} result lines (one per frame), got {len(boxes)}")
-    return boxes
+    return [gt.box_xywh for gt in boxes]

@@ -89,9 +89,9 @@ def test_results_round_trip_one_based(tmp_path):
 @pytest.mark.parametrize(
     ("content", "match"),
     [
-        ("1,2,3\n", "line 1.*expected 4 values"),
-        ("1,2,3,4\n1,2,x,4\n", "line 2.*expected numbers"),
-        ("1,2,-3,4\n", "line 1.*positive width"),
+        ("1,2,3\n", "line 1.*3 fields"),
+        ("1,2,3,4\n1,2,x,4\n", "line 2: non-numeric field 'x'"),
+        ("1,2,-3,4\n", "line 1.*expected both > 0"),
     ],
 )
 def test_bad_results_name_the_line(tmp_path, content, match):

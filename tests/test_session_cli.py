@@ -136,7 +136,7 @@ def test_errors_are_one_line_without_traceback(tmp_path: Path, seq: Path, capsys
         "out-under-file": (["export-gt", "c", "--format", "ptb", "--out", str(tmp_path / "afile" / "gt.txt")],
                            "gt.txt: cannot write the GT file"),
         "import-folder": (["import-gt", "c", str(tmp_path / "outdir"), "--format", "json"],
-                          "outdir: is a folder, not a GT file"),
+                          "outdir: is a folder, not a file (expected a GT file)"),
     }[case]
     if case == "not-a-db":
         home = tmp_path / "other"

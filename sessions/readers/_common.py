@@ -12,8 +12,10 @@ import json
 import math
 import os
 import re
+import sys
 from collections.abc import Sequence as SeqOf
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -100,6 +102,20 @@ def list_names(folder: Path) -> set[str]:
         return set(os.listdir(folder))
     except FileNotFoundError:
         raise DatasetError(folder, "folder does not exist") from None
+    except OSError as err:  # e.g. not readable by this user
+        raise DatasetError(folder, f"cannot list the folder ({err.strerror or err})") from None
+
+
+def not_a_file(path: Path) -> str | None:
+    """Why ``path`` cannot be read as a file ("missing", "is a folder, not a file", "is a symbolic link that
+    leads nowhere"), or None when it is a file. Messages start with this, so they never call a folder missing."""
+    if path.is_file():
+        return None
+    if path.is_dir():
+        return "is a folder, not a file"
+    if path.is_symlink():
+        return "is a symbolic link that leads nowhere (a loop, or its target is gone)"
+    return "missing"
 
 
 def read_text_lines(path: Path) -> list[str]:
@@ -108,6 +124,8 @@ def read_text_lines(path: Path) -> list[str]:
         text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise DatasetError(path, "file missing") from None
+    except OSError as err:  # not readable by this user, a folder, a link loop, an I/O error
+        raise DatasetError(path, f"cannot read the file ({err.strerror or err})") from None
     except UnicodeDecodeError as err:
         raise DatasetError(path, f"not UTF-8 text ({err.reason} at byte {err.start})") from None
     lines = text.splitlines()
@@ -122,15 +140,32 @@ def read_json_object(path: Path, missing: str) -> dict:
     Read through :func:`read_text_lines`, so a file that is not UTF-8 text is a DatasetError naming it too;
     joining with newlines keeps the JSON parser's line numbers those of the file.
     """
-    if not path.is_file():
-        raise DatasetError(path, missing)
-    try:
-        data = json.loads("\n".join(read_text_lines(path)))
-    except json.JSONDecodeError as err:
-        raise DatasetError(path, f"invalid JSON: {err.msg}", line=err.lineno) from None
+    why = not_a_file(path)
+    if why is not None:
+        raise DatasetError(path, missing if why == "missing" else why)
+    data = parse_json(path, "\n".join(read_text_lines(path)))
     if not isinstance(data, dict):
         raise DatasetError(path, "expected a JSON object")
     return data
+
+
+def parse_json(path: Path, text: str) -> Any:
+    """``json.loads`` with its failures as a DatasetError naming ``path`` (and the line, where JSON has one)."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as err:
+        raise DatasetError(path, f"invalid JSON: {err.msg} (column {err.colno})", line=err.lineno) from None
+    except ValueError:
+        # Python refuses to convert an integer literal of more than sys.get_int_max_str_digits() digits.
+        raise DatasetError(path, f"invalid JSON: a number of more than {sys.get_int_max_str_digits()} digits") from None
+    except RecursionError:
+        raise DatasetError(path, "invalid JSON: nested too deeply") from None
+
+
+def shown_value(v: object) -> str:
+    """A JSON value as an error message shows it: a 400-digit number is named by its length, not printed."""
+    text = repr(v) if not isinstance(v, int) or v.bit_length() < 200 else f"an integer of {len(str(v))} digits"
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 _BOX_SEP = re.compile(r"[,\t ]+")

@@ -43,6 +43,7 @@ from sessions.readers._common import (
     read_json_object,
     read_text_lines,
     require_dir,
+    shown_value,
 )
 
 FORMAT_VERSION = 1
@@ -54,6 +55,9 @@ PNG_COMPRESSION = 3
 # uint16 millimetres hold at most 65.535 m; Kinect-type sensors read < 10 m, so more is a caller bug.
 MAX_DEPTH_M = 65.535
 _FRAME_FILE = re.compile(r"^\d{6}\.(jpg|png)$")
+# Bounds that keep a damaged sequence.json from passing as a size: JPEG and PNG sides are at most 65535 px
+# here (JPEG's own limit); the 6-digit frame names allow a million frames.
+_MAX_SIDE, _MAX_FRAMES, _MAX_FPS = 65535, 1_000_000, 10_000
 _META_KEYS: dict[str, type | tuple[type, ...]] = {
     "format": str, "version": int, "name": str, "fps": (int, float), "width": int, "height": int,
     "frames": int, "has_depth": bool, "colour_ext": str, "source": dict,
@@ -266,11 +270,12 @@ def read_meta(path: Path) -> dict[str, Any]:
         raise DatasetError(meta_path, f"version {meta['version']} (this reader reads version {FORMAT_VERSION})")
     if meta["colour_ext"] not in COLOUR_EXTS:
         raise DatasetError(meta_path, f"colour_ext {meta['colour_ext']!r} (expected one of {COLOUR_EXTS})")
-    for key in ("width", "height", "frames"):
-        if meta[key] <= 0:
-            raise DatasetError(meta_path, f"{key} = {meta[key]} (expected > 0)")
-    if not (math.isfinite(meta["fps"]) and meta["fps"] > 0):
-        raise DatasetError(meta_path, f"fps = {meta['fps']} (expected > 0)")
+    for key, most in (("width", _MAX_SIDE), ("height", _MAX_SIDE), ("frames", _MAX_FRAMES)):
+        if not 0 < meta[key] <= most:
+            raise DatasetError(meta_path, f"{key} = {shown_value(meta[key])} (expected 1..{most})")
+    # fps may be a JSON integer too big for a float: compare before converting.
+    if not (0 < meta["fps"] <= _MAX_FPS and math.isfinite(meta["fps"])):
+        raise DatasetError(meta_path, f"fps = {shown_value(meta['fps'])} (expected > 0, at most {_MAX_FPS})")
     return meta
 
 

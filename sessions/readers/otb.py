@@ -18,7 +18,14 @@ from pathlib import Path
 
 from sessions.errors import DatasetError
 from sessions.frames import UNLABELLED, GroundTruth
-from sessions.readers._common import CheckedSequence, list_names, parse_box_lines, read_text_lines, require_dir
+from sessions.readers._common import (
+    CheckedSequence,
+    list_names,
+    not_a_file,
+    parse_box_lines,
+    read_text_lines,
+    require_dir,
+)
 
 GT_FILE = "groundtruth_rect.txt"
 _IMAGE = re.compile(r"^(\d+)\.(jpg|jpeg|png)$", re.IGNORECASE)
@@ -58,10 +65,11 @@ class OTBSequence(CheckedSequence):
             images = images[start_frame - first:]
         self._images = images
         gt_path = self.path / gt_file
-        if not gt_path.is_file():
-            others = sorted(p.name for p in self.path.glob("groundtruth_rect*.txt"))
+        why = not_a_file(gt_path)
+        if why is not None:
+            others = sorted(p.name for p in self.path.glob("groundtruth_rect*.txt") if p.is_file())
             hint = f"; this folder has {', '.join(others)} (choose one with gt_file=)" if others else ""
-            raise DatasetError(gt_path, f"missing (expected the OTB ground-truth file{hint})")
+            raise DatasetError(gt_path, f"{why} (expected the OTB ground-truth file{hint})")
         boxes = parse_box_lines(gt_path, read_text_lines(gt_path), n_frames=len(self._images), origin=1,
                                 field_counts=(4,), allow_nan=False)
         self._gt: list[GroundTruth] = boxes + [UNLABELLED] * (len(self._images) - len(boxes))

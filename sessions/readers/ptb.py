@@ -41,12 +41,15 @@ from sessions.readers._common import (
     read_json_object,
     read_text_lines,
     require_dir,
+    shown_value,
 )
 from tracker.types import BoxXYWH
 
 # Plausible indoor Kinect v1 depth after decoding, mm (the sensor reads ~0.5–8 m).
 PLAUSIBLE_MM = (500, 8000)
 _ARRAYS = ("imageTimestamp", "imageFrameID", "depthTimestamp", "depthFrameID")
+# Largest timestamp (µs) or frame id accepted: ~292,000 years of microseconds, and what int64 holds.
+_MAX_ID = 2**63 - 1
 
 
 def unrotate_kinect(raw: np.ndarray) -> np.ndarray:
@@ -86,7 +89,7 @@ class PTBAnnotations:
     init_box: BoxXYWH | None
     gt_file: Path | None
     K: np.ndarray | None
-    """3×3 colour intrinsics from frames.json (fx, fy, cx, cy in px), if present and well-formed."""
+    """3×3 colour intrinsics from frames.json (fx, fy, cx, cy in px); None if the file has none."""
 
 
 def _int_array(meta: dict[str, Any], key: str, n: int, path: Path) -> list[int]:
@@ -94,11 +97,17 @@ def _int_array(meta: dict[str, Any], key: str, n: int, path: Path) -> list[int]:
     if not isinstance(arr, list):
         raise DatasetError(path, f"key {key!r} missing or not an array")
     if len(arr) != n:
-        raise DatasetError(path, f"{key} has {len(arr)} entries but length = {n} (expected equal)")
+        raise DatasetError(path, f"{key} has {len(arr)} entries but length = {shown_value(n)} (expected equal)")
+    out = []
     for i, v in enumerate(arr):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v != int(v) or v < 0:
-            raise DatasetError(path, f"{key}[{i}] = {v!r} (expected a non-negative integer)", frame=i)
-    return [int(v) for v in arr]
+        if isinstance(v, float) and math.isfinite(v) and v.is_integer():
+            v = int(v)
+        # The range check on the int itself: math.isfinite(10**400) raises OverflowError.
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= _MAX_ID:
+            raise DatasetError(path, f"{key}[{i}] = {shown_value(v)} (expected an integer 0..{_MAX_ID})", frame=i)
+        out.append(v)
+    return out
+
 
 
 def _gt_file(path: Path) -> Path | None:
@@ -117,7 +126,7 @@ def read_ptb_annotations(path: Path | str) -> PTBAnnotations:
     meta = read_json_object(meta_path, "missing (expected PTB's per-frame sync file)")
     n = meta.get("length")
     if isinstance(n, bool) or not isinstance(n, int) or n <= 0:
-        raise DatasetError(meta_path, f"length = {n!r} (expected a positive integer)")
+        raise DatasetError(meta_path, f"length = {shown_value(n)} (expected a positive integer)")
     its, iid, dts, did = (_int_array(meta, k, n, meta_path) for k in _ARRAYS)
     rgb = [f"r-{t}-{i}.png" for t, i in zip(its, iid, strict=True)]
     depth = [f"d-{t}-{i}.png" for t, i in zip(dts, did, strict=True)]
@@ -139,16 +148,21 @@ def read_ptb_annotations(path: Path | str) -> PTBAnnotations:
     return PTBAnnotations(
         rgb_files=rgb, depth_files=depth, image_timestamps_us=its,
         ground_truth=boxes + [UNLABELLED] * (n - len(boxes)), n_gt_lines=len(boxes),
-        init_box=init_box, gt_file=gt_path, K=_intrinsics(meta.get("K")),
+        init_box=init_box, gt_file=gt_path, K=_intrinsics(meta.get("K"), meta_path),
     )
 
 
-def _intrinsics(k: object) -> np.ndarray | None:
+def _intrinsics(k: object, path: Path) -> np.ndarray | None:
+    """frames.json's ``K``: None when absent; present but not 3×3 finite numbers is an error naming the file."""
+    if k is None:
+        return None
     try:
         arr = np.asarray(k, dtype=float)
-    except (TypeError, ValueError):
-        return None
-    return arr if arr.shape == (3, 3) and np.all(np.isfinite(arr)) else None
+    except (TypeError, ValueError, OverflowError):  # OverflowError: an integer too big for a float
+        arr = None
+    if arr is None or arr.shape != (3, 3) or not np.all(np.isfinite(arr)):
+        raise DatasetError(path, f"K = {shown_value(k)} (expected the 3x3 colour intrinsics, finite numbers)")
+    return arr
 
 
 class PTBSequence(CheckedSequence):
