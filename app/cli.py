@@ -11,6 +11,7 @@ import argparse
 import importlib
 import sys
 
+from app import numba_cache
 from sessions.errors import DatasetError, StoreError
 
 # Subcommand modules, in help order; each adds its own line.
@@ -43,6 +44,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # Before the commands import the tracker (and numba): a user who cannot write the install tree runs too.
+    notice = numba_cache.configure()
+    if notice:
+        print(notice, file=sys.stderr)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
