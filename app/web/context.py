@@ -310,6 +310,7 @@ class ClientView:
         self.last_latency_ms: float | None = None
         self._zoom_box = None
         self._sent_key: tuple[Any, ...] | None = None  # what the last image sent showed
+        self._warned: set[str] = set()  # damaged-image warnings already shown in this tab
         self._sent_entry: Any = None
         self._sent_band: Any = None
         self._draw_lock = threading.Lock()
@@ -449,6 +450,9 @@ class ClientView:
             return
         index = self.index
         entry = frames.get(index)
+        if entry.warning is not None and entry.warning not in self._warned:
+            self._warned.add(entry.warning)  # the frame is shown as decoded; said once per tab
+            self.notify("Damaged image", entry.warning, colour="yellow", seconds=12.0)
         h, w = entry.colour_bgr.shape[:2]
         view = self.current_view(w, h)
         depth_vis = frames.depth_vis(entry, self.enhanced)

@@ -17,6 +17,7 @@ import numpy as np
 
 from app.web.render import colourise_depth
 from sessions.frames import Sequence
+from sessions.readers._common import CorruptImageError
 
 
 def enhance_function() -> Callable[[np.ndarray], np.ndarray]:
@@ -39,6 +40,8 @@ class CachedFrame:
     depth_m: np.ndarray | None
     timestamp_s: float
     depth_vis: dict[bool, np.ndarray] = field(default_factory=dict)
+    # Set when the decoder reported damage in the colour image (shown anyway, with this as a warning).
+    warning: str | None = None
 
 
 class DisplayCache:
@@ -93,11 +96,16 @@ class DisplayCache:
 
     def _load(self, index: int) -> CachedFrame:
         held = self._decoded(index) if self._decoded is not None else None
+        warning = None
         if held is not None:
             colour, depth = held
         else:
-            colour, depth = self.sequence.load_colour(index), self.sequence.load_depth(index)
-        return CachedFrame(index, colour, depth, self.sequence.timestamp(index))
+            try:
+                colour = self.sequence.load_colour(index)
+            except CorruptImageError as err:  # an annotator sees the damage and is told; never hidden
+                colour, warning = err.image, str(err)
+            depth = self.sequence.load_depth(index)
+        return CachedFrame(index, colour, depth, self.sequence.timestamp(index), warning=warning)
 
     def get(self, index: int) -> CachedFrame:
         if not 0 <= index < self.n_frames:

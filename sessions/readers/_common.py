@@ -2,7 +2,10 @@
 
 Images are read with ``np.fromfile`` + ``cv2.imdecode`` rather than ``cv2.imread`` because ``imread``
 returns a half-grey image (with only a warning on stderr) for a truncated JPEG; checking the end
-marker ourselves turns that into a :class:`~sessions.errors.DatasetError` naming the frame.
+marker ourselves turns that into a :class:`~sessions.errors.DatasetError` naming the frame. A JPEG
+damaged in the middle (markers intact) decodes to garbage blocks with only libjpeg's "Corrupt JPEG
+data" on stderr; the decoder's messages are listened to and it becomes a :class:`CorruptImageError`
+naming the file and frame (see :func:`_imdecode_with_messages`).
 """
 
 from __future__ import annotations
@@ -13,6 +16,8 @@ import math
 import os
 import re
 import sys
+import tempfile
+import threading
 from collections.abc import Sequence as SeqOf
 from pathlib import Path
 from typing import Any
@@ -51,27 +56,87 @@ def read_image_bytes(path: Path, frame: int) -> np.ndarray:
     return data
 
 
-def decode_colour(path: Path, frame: int) -> np.ndarray:
-    """H×W×3 uint8 BGR; greyscale files come back expanded to three channels (IMREAD_COLOR does it)."""
-    img = cv2.imdecode(read_image_bytes(path, frame), cv2.IMREAD_COLOR)
+class CorruptImageError(DatasetError):
+    """The decoder found damage inside an image whose start and end markers are intact (libjpeg's
+    "Corrupt JPEG data: …"). ``image`` is what it decoded anyway: a viewer may show it with a warning;
+    a tracker or an evaluation must not use it (so this is an error wherever it is not caught)."""
+
+    def __init__(self, path: Path | str, problem: str, *, frame: int, image: np.ndarray) -> None:
+        super().__init__(path, problem, frame=frame)
+        self.image = image
+
+
+# libjpeg's warnings that mean the entropy-coded data is damaged (jerror.h JWRN_*): the image comes back
+# with garbage blocks and a line on stderr that names no file.
+_JPEG_DAMAGE = ("Corrupt JPEG data", "Premature end of JPEG file", "Invalid SOS parameters",
+                "Inconsistent progression sequence")
+# The decoders write to the process's stderr (fd 2): one decode at a time may borrow it.
+_STDERR_LOCK = threading.Lock()
+_capture_fd: int | None = None
+
+
+def _imdecode_with_messages(data: np.ndarray, flags: int) -> tuple[np.ndarray | None, list[str]]:
+    """cv2.imdecode, with what libjpeg/libpng print on stderr while decoding returned instead of printed.
+
+    fd 2 points at a private file for the length of the call; a line another thread printed meanwhile
+    (nothing the decoder says) is passed on to the real stderr afterwards.
+    """
+    global _capture_fd
+    with _STDERR_LOCK:
+        try:
+            if _capture_fd is None:
+                _capture_fd = os.open(tempfile.gettempdir(), os.O_RDWR | os.O_TMPFILE, 0o600)
+            sys.stderr.flush()
+            saved = os.dup(2)
+        except OSError:  # no stderr (a daemon), no O_TMPFILE: decode without listening
+            return cv2.imdecode(data, flags), []
+        os.dup2(_capture_fd, 2)
+        try:
+            img = cv2.imdecode(data, flags)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        size = os.fstat(_capture_fd).st_size
+        if not size:
+            return img, []
+        text = os.pread(_capture_fd, size, 0).decode("utf-8", "replace")
+        os.ftruncate(_capture_fd, 0)
+        os.lseek(_capture_fd, 0, os.SEEK_SET)
+    ours = [ln for ln in text.splitlines() if ln.startswith(_JPEG_DAMAGE) or ln.startswith("libpng")]
+    others = [ln for ln in text.splitlines() if ln not in ours]
+    if others:
+        os.write(2, ("\n".join(others) + "\n").encode())
+    return img, ours
+
+
+def _decode(path: Path, frame: int, flags: int, what: str) -> np.ndarray:
+    img, messages = _imdecode_with_messages(read_image_bytes(path, frame), flags)
+    said = f" ({'; '.join(messages)})" if messages else ""
     if img is None:
-        raise DatasetError(path, "cannot decode colour image", frame=frame)
+        raise DatasetError(path, f"cannot decode {what}{said}", frame=frame)
+    damage = [m for m in messages if m.startswith(_JPEG_DAMAGE)]
+    if damage:
+        raise CorruptImageError(path, f"damaged JPEG: the decoder reports {'; '.join(damage)}", frame=frame, image=img)
     return img
+
+
+def decode_colour(path: Path, frame: int) -> np.ndarray:
+    """H×W×3 uint8 BGR; greyscale files come back expanded to three channels (IMREAD_COLOR does it).
+
+    Raises:
+        CorruptImageError: the decoder reported damage inside the file (the decoded image is attached).
+    """
+    return _decode(path, frame, cv2.IMREAD_COLOR, "colour image")
 
 
 def decode_grey(path: Path, frame: int) -> np.ndarray:
     """H×W uint8, for masks."""
-    img = cv2.imdecode(read_image_bytes(path, frame), cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        raise DatasetError(path, "cannot decode greyscale image", frame=frame)
-    return img
+    return _decode(path, frame, cv2.IMREAD_GRAYSCALE, "greyscale image")
 
 
 def decode_depth_u16(path: Path, frame: int, size_wh: tuple[int, int]) -> np.ndarray:
     """The raw 16-bit single-channel depth map, checked against the colour size (width, height)."""
-    img = cv2.imdecode(read_image_bytes(path, frame), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise DatasetError(path, "cannot decode depth image", frame=frame)
+    img = _decode(path, frame, cv2.IMREAD_UNCHANGED, "depth image")
     if img.dtype != np.uint16 or img.ndim != 2:
         chans = 1 if img.ndim == 2 else img.shape[2]
         raise DatasetError(
@@ -272,7 +337,15 @@ class CheckedSequence(Sequence):
 
     def load_colour(self, index: int) -> np.ndarray:
         path = self._colour_file(index)
-        img = decode_colour(path, index)
+        try:
+            img = decode_colour(path, index)
+        except CorruptImageError as err:
+            self._check_size(path, index, err.image)  # a viewer showing it may rely on the size, too
+            raise
+        self._check_size(path, index, img)
+        return img
+
+    def _check_size(self, path: Path, index: int, img: np.ndarray) -> None:
         h, w = img.shape[:2]
         if self._size_wh is None:
             self._size_wh = (w, h)
@@ -280,7 +353,6 @@ class CheckedSequence(Sequence):
             raise DatasetError(
                 path, f"colour is {w}x{h} but earlier frames are {self._size_wh[0]}x{self._size_wh[1]}", frame=index
             )
-        return img
 
     @property
     def image_size(self) -> tuple[int, int]:
