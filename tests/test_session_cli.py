@@ -131,7 +131,7 @@ def test_errors_are_one_line_without_traceback(tmp_path: Path, seq: Path, capsys
         "otb-absent": (["export-gt", "c", "--format", "otb", "--out", str(tmp_path / "o.txt")], "OTB cannot hold frame 0"),
         "not-a-db": (["list"], "not a ctrack session database"),
         "bad-name": (["new", "a b", "--sequence", str(seq)], "session name 'a b'"),
-        "out-is-folder": (["export-gt", "c", "--format", "vot", "--out", str(tmp_path / "outdir")],
+        "out-is-folder": (["export-gt", "c", "--format", "ptb", "--out", str(tmp_path / "outdir")],
                           "outdir: is a folder"),
         "out-under-file": (["export-gt", "c", "--format", "ptb", "--out", str(tmp_path / "afile" / "gt.txt")],
                            "gt.txt: cannot write the GT file"),

@@ -43,7 +43,10 @@ _SWEEP_FIELDS = {
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench", help="tracker fps (decoding excluded/included) and the ratio to mil")
+    p = sub.add_parser("bench", help="tracker fps (decoding excluded/included) and the ratio to mil",
+                       description="Tracker speed: fps with decoding excluded and included, the median of --runs "
+                       "runs, as ratios to mil measured in the same run (absolute fps depend on the machine's load). "
+                       "--sweep adds CT's cost against search radius and feature count.")
     p.add_argument("sequence", nargs="?", default=None, metavar="SEQ_DIR",
                    help="dataset folder or synth:NAME[:SEED] (default: the 640×480 speed probe)")
     p.add_argument("--scenario", default=None, help="synthetic scenario name (same as SEQ_DIR synth:NAME)")
@@ -51,7 +54,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--runs", type=int, default=5, help="runs per measurement; the median is reported")
     p.add_argument("--frames", type=int, default=100, help="frames per run (from the first GT box)")
     p.add_argument("--sweep", action="store_true", help="also sweep search radius and M for ct/ct-kalman")
-    p.add_argument("--preset", action="append", default=[], metavar="TRACKER=PRESET")
+    p.add_argument("--preset", action="append", default=[], metavar="TRACKER=PRESET",
+                   help="parameter preset of one tracker (repeatable; default: each tracker's 'default')")
     p.add_argument("--params", action="append", default=[], metavar="TRACKER=PARAMS.json",
                    help="a parameter file overriding the tracker's preset, as in ctrack table/track")
     p.add_argument("--threads", type=int, default=1, help="OpenCV threads (cv2.setNumThreads)")
@@ -203,7 +207,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
 def render(result: dict[str, Any]) -> str:
     w, h = result["image_wh"]
     lines = [
-        f"bench on {result['sequence']} ({w}×{h}, {result['frames']} frames, median of {result['runs']} runs, "
+        f"bench on {result['sequence']} ({w}×{h}, {result['frames']} frames, {_runs_said(result['runs'])}, "
         f"cv2 threads {result['cv2_threads']}, cpus {result['cpus']})",
         f"{'tracker':<10} {'setting':<28} {'fps (no decode)':>16} {'fps (decode)':>13} {'× mil':>7} "
         f"{'CPU-time fps':>13} {'× mil':>7}",
@@ -220,6 +224,10 @@ def render(result: dict[str, Any]) -> str:
     if not any(r["tracker"] == "mil" for r in result["rows"]):
         lines.append("(no mil in --trackers: no ratios)")
     return "\n".join(lines)
+
+
+def _runs_said(runs: int) -> str:
+    return "one run (no median)" if runs == 1 else f"median of {runs} runs"
 
 
 def run(args: argparse.Namespace) -> int:

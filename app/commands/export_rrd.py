@@ -19,10 +19,12 @@ from tracker import registry
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export-rrd", help="run a tracker and save the run as a rerun .rrd recording",
-                       description=__doc__.splitlines()[0])
+                       description="Run a tracker and save the run as a rerun recording: the frames (JPEG), GT and "
+                       "tracker boxes, and for rgbd both trackers' positions, d_CD/d_D/s_hist and the Table 1 row "
+                       "that fired. Open it with 'rerun RUN.rrd'.")
     p.add_argument("sequence", metavar="SEQ_DIR", help="dataset folder, or synth:NAME[:SEED]")
     p.add_argument("--tracker", default="rgbd", help="tracker name: " + ", ".join(registry.names()))
-    p.add_argument("--out", required=True, type=Path, metavar="RUN.rrd")
+    p.add_argument("--out", required=True, type=Path, metavar="RUN.rrd", help="recording to write (a .rrd file)")
     p.add_argument("--params", type=Path, metavar="PARAMS.json", help="parameters overriding the preset")
     p.add_argument("--preset", default="default", help="parameter preset (default, paper, ...)")
     p.add_argument("--init", metavar="x,y,w,h", help="initial box (0-based px) instead of the first GT box")

@@ -10,6 +10,7 @@ stderr at start-up so stdout stays scriptable.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
@@ -20,19 +21,27 @@ from sessions.errors import StoreError
 from sessions.store import RunStatus, SequenceStatus, Store, default_home, owner_is_gone
 
 GT_FORMATS = gtio.FORMATS
+_HOME_HELP = "data directory (default: $CTRACK_HOME, else ./ctrack-data)"
+_STATUS_LEGEND = ("unchecked = the folder is there, its frames not compared (list is quick; 'session show NAME' "
+                  "checks them); ok = checked, unchanged; changed / missing / unreadable = the sequence differs from "
+                  "when the session was made, is gone, or cannot be read")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("session", help="create, list and inspect labeling sessions; import/export ground truth")
+    p = sub.add_parser("session", help="create, list and inspect labeling sessions; import/export ground truth",
+                       description="Labeling sessions in the session store (the data directory): create one on a "
+                       "dataset folder or archive, list and inspect them, and move ground truth in and out in the "
+                       "datasets' own formats.")
     home = argparse.ArgumentParser(add_help=False)
     # Accepted before or after the subcommand; a separate dest, because a subparser's default would
     # overwrite a value given before it.
-    home.add_argument("--home", dest="sub_home", type=Path, default=None,
-                      help="data directory (default: $CTRACK_HOME, else ./ctrack-data)")
-    p.add_argument("--home", type=Path, default=None, help="data directory (default: $CTRACK_HOME, else ./ctrack-data)")
+    home.add_argument("--home", dest="sub_home", type=Path, default=None, metavar="DIR", help=_HOME_HELP)
+    p.add_argument("--home", type=Path, default=None, metavar="DIR", help=_HOME_HELP)
     ss = p.add_subparsers(dest="session_command", required=True, metavar="SUBCOMMAND")
 
-    new = ss.add_parser("new", parents=[home], help="a new session on a dataset folder read in place")
+    new = ss.add_parser("new", parents=[home], help="a new session on a dataset folder read in place",
+                        description="A new session on a dataset folder, read in place (or copied with --copy), or on "
+                        "a .zip/.tar archive of one, unpacked into the data directory.")
     new.add_argument("name", metavar="NAME")
     new.add_argument("--sequence", required=True, type=Path, metavar="DIR",
                      help="dataset folder (read in place), or a .zip/.tar archive of one (copied into the store)")
@@ -41,16 +50,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     new.add_argument("--with-gt", action="store_true", help="start from the dataset's own ground truth")
     new.add_argument("--author", default="", help="who creates it (recorded with the GT import)")
 
-    ss.add_parser("list", parents=[home], help="all sessions with the state of their sequence folder")
+    ss.add_parser("list", parents=[home], help="all sessions with the state of their sequence folder",
+                  description="All sessions, one line each. status: " + _STATUS_LEGEND)
 
     show = ss.add_parser("show", parents=[home],
-                         help="one session: sequence check, labels, history, runs (exit 1 if the sequence changed)")
+                         help="one session: sequence check, labels, history, runs (exit 1 if the sequence changed)",
+                         description="One session: its sequence checked against the fingerprint taken when it was "
+                         "made (decodes a few frames), its labels, undo/redo, parameter sets and runs. Exit code 1 "
+                         "if the sequence changed or cannot be read.")
     show.add_argument("name", metavar="NAME")
 
-    runs = ss.add_parser("runs", parents=[home], help="the tracker runs of a session with their metrics")
+    runs = ss.add_parser("runs", parents=[home], help="the tracker runs of a session with their metrics",
+                         description="The tracker runs of a session (from the web tool's Tune tab) with their metrics.")
     runs.add_argument("name", metavar="NAME")
 
-    edit = ss.add_parser("edit", parents=[home], help="one annotation edit, as the web tool makes it (one undo step)")
+    edit = ss.add_parser("edit", parents=[home], help="one annotation edit, as the web tool makes it (one undo step)",
+                         description="One annotation edit on one frame, as the web tool makes it: one undo step.")
     edit.add_argument("name", metavar="NAME")
     edit.add_argument("frame", type=int, metavar="FRAME")
     what = edit.add_mutually_exclusive_group(required=True)
@@ -66,23 +81,47 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     edit.add_argument("--author", default="", help="who edits (shown with the undo step)")
     for verb in ("undo", "redo"):
         last = "edit" if verb == "undo" else "undone edit"
-        step = ss.add_parser(verb, parents=[home], help=f"{verb} the session's last {last}")
+        step = ss.add_parser(verb, parents=[home], help=f"{verb} the session's last {last}",
+                             description=f"{verb.capitalize()} the session's last {last} (an import is one step), "
+                             "as the web tool's " + verb.capitalize() + " does.")
         step.add_argument("name", metavar="NAME")
         step.add_argument("--author", default="", help=f"who {verb}s")
 
-    imp = ss.add_parser("import-gt", parents=[home], help="import a GT file as one undoable edit")
+    imp = ss.add_parser("import-gt", parents=[home], help="import a GT file as one undoable edit",
+                        description="Import a ground-truth file (otb, ptb, vot or ctrack json) into a session as one "
+                        "edit, which 'ctrack session undo NAME' (or the web tool's Undo) takes back in one step. A "
+                        "file with a bad line changes nothing.")
     imp.add_argument("name", metavar="NAME")
     imp.add_argument("file", type=Path, metavar="FILE")
     imp.add_argument("--format", choices=GT_FORMATS, default=None, help="GT format (default: from the file name)")
     imp.add_argument("--replace", action="store_true", help="also clear frames the file does not label")
     imp.add_argument("--author", default="", help="who imports it")
 
-    exp = ss.add_parser("export-gt", parents=[home], help="write the session's GT in a dataset format")
+    exp = ss.add_parser("export-gt", parents=[home], help="write the session's GT in a dataset format",
+                        description="Write a session's current ground truth in a dataset's format; what the format "
+                        "cannot hold (e.g. OTB has no 'absent', PTB no occlusion flags) is said on stderr.")
     exp.add_argument("name", metavar="NAME")
-    exp.add_argument("--format", choices=GT_FORMATS, required=True)
-    exp.add_argument("--out", type=Path, required=True, metavar="FILE")
+    exp.add_argument("--format", choices=GT_FORMATS, required=True,
+                     help="otb: groundtruth_rect.txt, 1-based boxes only; ptb: x,y,w,h,k with NaN = absent; vot: "
+                     "groundtruth.txt plus occlusion.tag and out-of-frame.tag beside it; json: every field (lossless)")
+    exp.add_argument("--out", required=True, metavar="PATH",
+                     help="the GT file to write; for vot also a folder (an existing one, one ending in '/', or a "
+                     "name without a suffix), which gets groundtruth.txt and the tag files")
 
     p.set_defaults(run=run)
+
+
+def _gt_out(raw: str, fmt: str) -> Path:
+    """The GT file ``--out`` names. VOT's output is a folder's worth (groundtruth.txt and its tags, written
+    beside it), so for vot a folder-like ``--out`` means ``<folder>/groundtruth.txt``; ``--out newdir/``
+    had written a file ``newdir`` with the tags in the current folder."""
+    out = Path(raw)
+    folder_like = raw.endswith(("/", os.sep)) or out.is_dir()
+    if fmt == "vot" and (folder_like or not out.suffix):
+        return out / "groundtruth.txt"
+    if folder_like:
+        raise StoreError(f"{raw}: is a folder; give the GT file's name (e.g. {out / 'groundtruth.txt'})")
+    return out
 
 
 def _when(t: float | None) -> str:
@@ -129,6 +168,8 @@ def _list(store: Store, args: argparse.Namespace) -> int:
         frames = str(s.info.frame_count) if s.info else "?"
         where = s.info.sequence_path if s.info else s.problem
         print(f"{s.name:24} {s.status.value:10} {frames:>6} {s.n_labelled:>8} {s.n_runs:>4}  {where}")
+    if any(s.status is SequenceStatus.UNCHECKED for s in rows):
+        print(f"status: {_STATUS_LEGEND}", file=sys.stderr)  # stderr: stdout stays one row per session
     return 0
 
 
@@ -213,13 +254,13 @@ def _import_gt(store: Store, args: argparse.Namespace) -> int:
     if edit is None:
         print(f"session {args.name}: {args.file} matches the stored GT; nothing changed")
     else:
-        print(f"session {args.name}: imported {args.file} — {edit.n_frames} frame(s) changed (revision {edit.revision}, "
-              f"undo with the web tool or Store.undo)")
+        print(f"session {args.name}: imported {args.file} — {edit.n_frames} frame(s) changed (revision {edit.revision}; "
+              f"one step: 'ctrack session undo {args.name}' or Undo in the web tool takes it back)")
     return 0
 
 
 def _export_gt(store: Store, args: argparse.Namespace) -> int:
-    report = gtio.export_gt(store, args.name, args.out, args.format)
+    report = gtio.export_gt(store, args.name, _gt_out(args.out, args.format), args.format)
     print(f"session {args.name}: wrote {report.n_lines} {args.format} line(s) to "
           + ", ".join(str(f) for f in report.files))
     for note in report.notes:

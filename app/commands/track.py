@@ -21,7 +21,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("sequence", metavar="SEQ_DIR", help="dataset folder, or synth:NAME[:SEED]")
     p.add_argument("--tracker", required=True, help="tracker name: " + ", ".join(registry.names()))
-    p.add_argument("--out", required=True, type=Path, metavar="RESULTS.txt")
+    p.add_argument("--out", required=True, type=Path, metavar="RESULTS.txt",
+                   help="result file to write: one x,y,w,h line per frame, as ctrack eval reads it")
     p.add_argument("--params", type=Path, metavar="PARAMS.json", help="parameters overriding the preset")
     p.add_argument("--preset", default="default", help="parameter preset (default, paper, ...)")
     p.add_argument("--trace", type=Path, metavar="TRACE.jsonl", help="per-frame JSON records")
