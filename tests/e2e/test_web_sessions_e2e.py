@@ -111,3 +111,29 @@ def test_sequence_flag_and_zip_upload(browser, start_server, tmp_path, artifacts
         tab.close()
     finally:
         srv.stop()
+
+
+def test_an_upload_over_the_cap_is_refused_in_the_browser(browser, start_server, tmp_path) -> None:
+    """--max-upload-mb 1 and a 3 MB archive: a notification naming the file and the limit, no session, no file."""
+    seq = _sequence(tmp_path / "data" / "walk", 6, 20)
+    big = tmp_path / "big.zip"
+    with zipfile.ZipFile(big, "w", zipfile.ZIP_STORED) as zf:
+        zf.writestr("big/noise.bin", np.random.default_rng(0).bytes(3 << 20))
+    home = tmp_path / "home"
+    srv = start_server(home, "--sequence", str(seq), "--max-upload-mb", "1")
+    try:
+        tab = Tab(browser, srv.url)
+        tab.page.get_by_role("tab", name="Session").click()
+        tab.page.get_by_text("New session").click()
+        with tab.page.expect_file_chooser() as fc:
+            tab.click_button("Create from zip…")
+        fc.value.set_files(str(big))
+        note = tab.page.locator(".mantine-Notification-root", has_text="Upload refused").first
+        note.wait_for(timeout=30000)
+        assert "big.zip" in note.inner_text() and "upload limit of 1 MiB" in note.inner_text()
+        with Store(home) as s:
+            assert [x.name for x in s.list_sessions()] == ["walk"]
+        assert not [p for p in home.iterdir() if p.name.startswith(".upload-")]
+        tab.close()
+    finally:
+        srv.stop()
