@@ -20,7 +20,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="Score a result file (one x,y,w,h line per frame in the dataset's own convention, "
                        "nan,nan,nan,nan = absent; as ctrack track writes it) against the sequence's ground truth: "
                        "success rate (IoU > 0.5), centre location error, AUC of the success plot and precision at "
-                       "20 px. The result file is read by the same rule as the datasets' GT files.")
+                       "20 px (--protocol picks which frames count). The result file is read by the same rule as "
+                       "the datasets' GT files.")
     p.add_argument("sequence", metavar="SEQ_DIR", help="dataset folder, or synth:NAME[:SEED]")
     p.add_argument("results", type=Path, metavar="RESULTS.txt",
                    help="one x,y,w,h line per frame (OTB: 1-based), nan,nan,nan,nan where the tracker said absent")
