@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 
 class DatasetError(ValueError):
@@ -23,6 +24,16 @@ class DatasetError(ValueError):
         if frame is not None:
             where += f" (frame {frame})"
         super().__init__(f"{where}: {problem}")
+
+
+class CorruptImageError(DatasetError):
+    """The decoder found damage inside an image whose start and end markers are intact (libjpeg's
+    "Corrupt JPEG data: …"). ``image`` is what it decoded anyway: a viewer may show it with a warning;
+    a tracker or an evaluation must not use it (so this is an error wherever it is not caught)."""
+
+    def __init__(self, path: Path | str, problem: str, *, frame: int, image: Any) -> None:
+        super().__init__(path, problem, frame=frame)
+        self.image = image  # H×W×C uint8 ndarray (typed Any: this module imports nothing heavy)
 
 
 class StoreError(RuntimeError):

@@ -16,8 +16,8 @@ import cv2
 import numpy as np
 
 from app.web.render import colourise_depth
+from sessions.errors import CorruptImageError
 from sessions.frames import Sequence
-from sessions.readers._common import CorruptImageError
 
 
 def enhance_function() -> Callable[[np.ndarray], np.ndarray]:

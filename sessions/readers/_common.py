@@ -25,7 +25,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from sessions.errors import DatasetError
+from sessions.errors import CorruptImageError, DatasetError
 from sessions.frames import ABSENT, GroundTruth, Sequence
 
 # JPEG ends with the EOI marker; some encoders pad a few zero bytes after it.
@@ -54,16 +54,6 @@ def read_image_bytes(path: Path, frame: int) -> np.ndarray:
     else:
         raise DatasetError(path, f"not a JPEG or PNG file ({len(raw)} bytes)", frame=frame)
     return data
-
-
-class CorruptImageError(DatasetError):
-    """The decoder found damage inside an image whose start and end markers are intact (libjpeg's
-    "Corrupt JPEG data: …"). ``image`` is what it decoded anyway: a viewer may show it with a warning;
-    a tracker or an evaluation must not use it (so this is an error wherever it is not caught)."""
-
-    def __init__(self, path: Path | str, problem: str, *, frame: int, image: np.ndarray) -> None:
-        super().__init__(path, problem, frame=frame)
-        self.image = image
 
 
 # libjpeg's warnings that mean the entropy-coded data is damaged (jerror.h JWRN_*): the image comes back
