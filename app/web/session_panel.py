@@ -8,6 +8,7 @@ from pathlib import Path
 from app.web.context import ClientView, Panel
 from app.web.zipimport import DiskUpload
 
+
 class SessionPanel(Panel):
     """Pick a session, create one (dataset folder under the data roots, uploaded zip, synthetic), export."""
 
