@@ -431,12 +431,12 @@ def test_bad_input_gets_one_line_naming_it(name: str, scratch: Path, request: py
 
 def test_the_web_tool_shows_a_damaged_frame_with_a_warning(scratch: Path) -> None:
     """Not an error in the viewer: the frame as decoded, and a warning naming the file and frame."""
-    from app.web.framecache import FrameCache
+    from app.web.framecache import DisplayCache
     from sessions.readers import open_sequence
 
     seq = _otb(scratch / "seq")
     _corrupt_jpeg(seq, 3)
-    cache = FrameCache(open_sequence(seq), workers=1)
+    cache = DisplayCache(open_sequence(seq), workers=1)
     try:
         entry, good = cache.get(3), cache.get(2)
     finally:
