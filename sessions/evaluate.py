@@ -89,8 +89,9 @@ def iou(a: BoxXYWH | Seq[float], b: BoxXYWH | Seq[float]) -> float:
 
 
 def centre_error(a: BoxXYWH | Seq[float], b: BoxXYWH | Seq[float]) -> float:
-    """Euclidean distance between box centres, px."""
-    return float(math.hypot((a[0] + a[2] / 2) - (b[0] + b[2] / 2), (a[1] + a[3] / 2) - (b[1] + b[3] / 2)))
+    """Euclidean distance between box centres, px (numpy's hypot, as :func:`_centre_errors`: math.hypot rounds
+    differently in the last bit)."""
+    return float(np.hypot((a[0] + a[2] / 2) - (b[0] + b[2] / 2), (a[1] + a[3] / 2) - (b[1] + b[3] / 2)))
 
 
 def _ious(a: np.ndarray, b: np.ndarray) -> np.ndarray:
