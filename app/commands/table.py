@@ -1,36 +1,53 @@
 """``ctrack table --trackers A,B SEQ_DIR...``: the paper's Table 3/4 layout — SR and CLE per sequence and
-tracker, with an fps row. Randomised trackers are reported as mean ± sd over ``--seeds K`` seeds."""
+tracker, with an fps row. Randomised trackers are reported as mean ± sd over ``--seeds K`` seeds.
+
+The (sequence, tracker, seed) runs are Dask jobs (:mod:`app.jobs.engine`: ``--workers N`` local
+processes or ``--scheduler`` a cluster). ``--json`` keeps its per-(sequence, tracker) keys and adds
+each run as a record of :mod:`sessions.records` under ``"records"``."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from app.running import FrameCache, _progress, load_params, open_sequence_arg, track
-from sessions.evaluate import SeedSummary, evaluate
+from app.jobs import engine, inputs
+from app.jobs.work import Job, SequenceRef
+from app.running import load_params
+from sessions.evaluate import SeedSummary
 from sessions.jsonable import to_jsonable
+from sessions.records import FORMAT, VERSION, RunRecord
 from tracker import registry
+from tracker.params import to_dict
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("table", help="run trackers over sequences and print a Table-3-style table")
-    p.add_argument("sequences", nargs="*", metavar="SEQ_DIR", help="dataset folders and/or synth:NAME[:SEED]")
+    p = sub.add_parser("table", help="run trackers over sequences and print a Table-3-style table",
+                       description=__doc__.splitlines()[0] + " Each (sequence, tracker, seed) is one Dask job.")
+    p.add_argument("sequences", nargs="*", metavar="SEQ_DIR",
+                   help="dataset folders, synth:NAME[:SEED], and/or store sessions (session:NAME)")
     p.add_argument("--trackers", required=True, help="comma-separated tracker names")
     p.add_argument("--scenarios", default=None, help="synthetic scenarios to add: comma list or 'all'")
     p.add_argument("--seeds", type=int, default=1, help="seeds per randomised tracker (mean ± sd)")
     p.add_argument("--seed-base", type=int, default=0, help="first seed; seeds are base..base+K-1")
-    p.add_argument("--frames", type=int, default=None, help="frame count for synthetic scenarios")
-    p.add_argument("--params", action="append", default=[], metavar="TRACKER=PARAMS.json")
-    p.add_argument("--preset", action="append", default=[], metavar="TRACKER=PRESET")
-    p.add_argument("--jobs", type=int, default=1, help="sequences run in parallel (fps then shares cores)")
+    p.add_argument("--params", action="append", default=[], metavar="TRACKER=PARAMS.json",
+                   help="a JSON parameter file overriding TRACKER's preset field by field (a stored run's params "
+                   "file works too); repeat for several trackers")
+    p.add_argument("--preset", action="append", default=[], metavar="TRACKER=PRESET",
+                   help="TRACKER's parameter preset (default, paper, ..., or a set saved by `ctrack tune --save`); "
+                   "repeat for several trackers")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="deprecated: the same as --workers N")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--markdown", action="store_true", help="print a Markdown table")
-    out.add_argument("--json", action="store_true", help="print one JSON object per (sequence, tracker)")
+    out.add_argument("--json", action="store_true",
+                     help="print one JSON object per (sequence, tracker), its runs as records (sessions.records)")
+    inputs.add_arguments(p)
+    engine.add_arguments(p)
     p.set_defaults(run=run)
 
 
@@ -45,6 +62,7 @@ class Cell:
     p20: list[float] = field(default_factory=list)
     fps: list[float] = field(default_factory=list)
     frames: int = 0
+    records: list[RunRecord] = field(default_factory=list)
 
     def as_json(self) -> dict:
         def stats(values: list[float]) -> dict:
@@ -62,6 +80,9 @@ class Cell:
                 "auc": stats(self.auc),
                 "p20": stats(self.p20),
                 "fps_median": statistics.median(self.fps) if self.fps else None,
+                "format": FORMAT,
+                "version": VERSION,
+                "records": [r.to_json() for r in self.records],
             }
         )
 
@@ -88,28 +109,34 @@ def _sequence_specs(args: argparse.Namespace) -> list[str]:
     return specs
 
 
-def _run_sequence(job: tuple) -> list[Cell]:
-    spec, trackers, seeds, frames, params_files, presets, show = job
-    seq = open_sequence_arg(spec, frames=frames)
-    first, _ = seq.first_box()
-    cache = FrameCache(seq, start=first)
-    cache.load(progress=show)
+def table_jobs(refs: list[SequenceRef], trackers: list[str], seeds: list[int],
+               params: dict[str, dict]) -> list[Job]:
+    """One job per (sequence, tracker, seed); deterministic trackers run the first seed only."""
+    return [Job(ref, name, params[name], seed)
+            for ref in refs for name in trackers
+            for seed in (seeds if registry.get(name).randomised else seeds[:1])]
+
+
+def cells_of(records: list[RunRecord], refs: list[SequenceRef], trackers: list[str]) -> list[Cell]:
+    """Records grouped per (sequence, tracker), in argument order, seeds ascending."""
+    by_key: dict[tuple[str, str], list[RunRecord]] = {}
+    for r in records:
+        by_key.setdefault((r.source, r.tracker), []).append(r)
     cells = []
-    for name in trackers:
-        spec_t = registry.get(name)
-        params = load_params(name, Path(params_files[name]) if name in params_files else None, presets.get(name, "default"))
-        cell = Cell(seq.name, name)
-        for seed in seeds if spec_t.randomised else seeds[:1]:
-            outcome = track(seq, name, params, seed=seed, frames=cache, start=first)
-            score = evaluate(seq.ground_truth, outcome.boxes)
-            cell.seeds.append(seed)
-            cell.sr.append(score.sr)
-            cell.cle.append(score.cle)
-            cell.auc.append(score.auc)
-            cell.p20.append(score.p20)
-            cell.fps.append(outcome.stats.fps)
-            cell.frames = score.n_scored
-        cells.append(cell)
+    for ref in refs:
+        for name in trackers:
+            runs = sorted(by_key.get((ref.source, name), []), key=lambda r: r.seed)
+            if not runs:
+                continue
+            cell = Cell(ref.name, name, records=runs)
+            for r in runs:
+                cell.seeds.append(r.seed)
+                for metric in ("sr", "cle", "auc", "p20"):
+                    value = r.metrics[metric]
+                    getattr(cell, metric).append(math.nan if value is None else float(value))
+                cell.fps.append(r.fps)
+                cell.frames = int(r.metrics["n_scored"] or 0)
+            cells.append(cell)
     return cells
 
 
@@ -119,25 +146,36 @@ def run(args: argparse.Namespace) -> int:
         registry.get(t)  # fail fast on unknown names
     if args.seeds < 1:
         raise ValueError(f"--seeds: expected >= 1, got {args.seeds}")
+    if args.jobs is not None:
+        print("ctrack table: --jobs is deprecated; it now means --workers (Dask worker processes)", file=sys.stderr)
+        if args.workers is None and args.scheduler is None:
+            args.workers = args.jobs
     seeds = list(range(args.seed_base, args.seed_base + args.seeds))
     params_files = _parse_assignments(args.params, "params")
     presets = _parse_assignments(args.preset, "preset")
-    specs = _sequence_specs(args)
-    show = sys.stderr.isatty() and args.jobs == 1
-    jobs = [(s, trackers, seeds, args.frames, params_files, presets, show) for s in specs]
-    cells: list[Cell] = []
-    if args.jobs > 1:
-        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-            for result in _progress(pool.map(_run_sequence, jobs), total=len(jobs), desc="sequences"):
-                cells.extend(result)
-    else:
-        for job in _progress(jobs, desc="sequences"):
-            cells.extend(_run_sequence(job))
+    params = {name: to_dict(load_params(name, Path(params_files[name]) if name in params_files else None,
+                                        presets.get(name, "default"))) for name in trackers}
+    refs = inputs.resolve(_sequence_specs(args), home=args.home, frames=args.frames)
+    jobs = table_jobs(refs, trackers, seeds, params)
+    records: list[RunRecord] = []
+    failures: list[str] = []
+    with engine.Engine.from_args(args, label="ctrack table") as eng:
+        for done in eng.stream(jobs, desc="table"):
+            if done.record is not None:
+                records.append(done.record)
+            else:
+                failures.append(done.failure.describe())
+    cells = cells_of(records, refs, trackers)
     if args.json:
         for c in cells:
             print(json.dumps(c.as_json()))
-    else:
+    elif cells:
         print(render_table(cells, trackers, markdown=args.markdown, seeds=len(seeds)))
+    for line in failures:
+        print(f"ctrack table: failed: {line}", file=sys.stderr)
+    if failures:
+        print(f"ctrack table: {len(failures)} of {len(jobs)} jobs failed; the table holds the others", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -1,0 +1,259 @@
+"""Running many jobs on Dask distributed: a local cluster of worker processes, or an existing cluster.
+
+``--workers N`` starts a ``LocalCluster`` of N single-threaded worker processes (default: one per
+core); ``--scheduler tcp://HOST:PORT`` uses a cluster started with ``dask scheduler`` and
+``dask worker`` instead. The same command line works on both. Workers import ctrack and read the
+sequences from their paths, so every worker machine needs ctrack installed and the sequences on the
+same (shared) path.
+
+What the engine promises:
+
+* a progress bar over finished jobs, and the Dask dashboard link on start;
+* a job whose worker died (killed, out of memory, machine lost) is submitted once more; a second
+  loss, or a job that raises, is reported as a :class:`Failure` with a one-line reason, and the other
+  jobs go on — every finished record has already been handed to the caller (``stream``), which is
+  how ``sweep`` and ``tune`` store each one as it arrives, so nothing finished is lost;
+* an unreachable scheduler is one clear line (:class:`EngineError`), never a traceback;
+* Ctrl+C cancels the outstanding jobs and shuts a local cluster down before ``KeyboardInterrupt``
+  propagates.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+import uuid
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+from app.jobs.work import Job, run_job
+from sessions.records import RunRecord
+
+# A job is submitted at most this many times when its worker dies under it (the issue: retried once).
+SUBMISSIONS_PER_JOB = 2
+
+
+class EngineError(RuntimeError):
+    """The cluster cannot be used (scheduler unreachable, no worker joined, scheduler lost)."""
+
+
+@dataclass(frozen=True)
+class Failure:
+    job: Job
+    reason: str
+
+    def describe(self) -> str:
+        return f"{self.job.describe()}: {self.reason}"
+
+
+@dataclass(frozen=True)
+class Done:
+    """A finished job: its record, or the failure that ended it (exactly one of them is set)."""
+
+    job: Job
+    tag: Any
+    record: RunRecord | None
+    failure: Failure | None
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The engine's options, the same on every command that runs jobs."""
+    g = p.add_argument_group("parallel jobs (Dask)")
+    where = g.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=None, metavar="N",
+                       help="local Dask worker processes (default: one per core, %d here)" % (os.cpu_count() or 1))
+    where.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                       help="use a running Dask cluster (`dask scheduler` + `dask worker`) instead; the workers "
+                       "read the sequences from the same paths")
+    g.add_argument("--dashboard", default=":0", metavar="[HOST]:PORT",
+                   help="where a local cluster serves the Dask dashboard (default: a free port)")
+    g.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
+                   help="seconds to wait for the scheduler (and, on a cluster, for a first worker)")
+
+
+class Engine:
+    """A Dask client (and, without ``scheduler``, the local cluster it owns). Use as a context manager."""
+
+    def __init__(self, *, workers: int | None = None, scheduler: str | None = None, dashboard: str = ":0",
+                 connect_timeout: float = 10.0, quiet: bool = False, label: str = "ctrack") -> None:
+        if workers is not None and workers < 1:
+            raise ValueError(f"--workers: expected >= 1, got {workers}")
+        self.requested_workers = workers
+        self.scheduler = scheduler
+        self.dashboard = dashboard
+        self.connect_timeout = connect_timeout
+        self.quiet = quiet
+        self.label = label
+        self.client: Any = None
+        self.cluster: Any = None
+        self._futures: dict[Any, tuple[Job, Any, int]] = {}
+        self._pending: Any = None
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace, **kw: Any) -> Engine:
+        return cls(workers=args.workers, scheduler=args.scheduler, dashboard=args.dashboard,
+                   connect_timeout=args.connect_timeout, **kw)
+
+    # ---- lifecycle -----------------------------------------------------------------------------
+
+    def __enter__(self) -> Engine:
+        import dask
+        from distributed import Client, LocalCluster
+
+        for name in ("distributed", "bokeh", "tornado"):
+            logging.getLogger(name).setLevel(logging.ERROR)
+        if self.scheduler is None:
+            n = self.requested_workers or os.cpu_count() or 1
+            # The scheduler runs in this process: let it give up on a job at its first dead worker, so
+            # the one retry is ours (SUBMISSIONS_PER_JOB) and says so.
+            with dask.config.set({"distributed.scheduler.allowed-failures": 0,
+                                  "distributed.worker.daemon": False}):
+                self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                            dashboard_address=self.dashboard, silence_logs=logging.ERROR)
+            self.client = Client(self.cluster, set_as_default=False)
+            where = f"a local cluster of {n} worker process{'es' if n != 1 else ''}"
+        else:
+            try:
+                self.client = Client(self.scheduler, timeout=self.connect_timeout, set_as_default=False)
+            except (OSError, TimeoutError) as err:
+                raise EngineError(f"cannot reach the Dask scheduler at {self.scheduler} within "
+                                  f"{self.connect_timeout:g} s ({_one_line(err)}); is `dask scheduler` running "
+                                  "there?") from None
+            n = self._wait_for_workers()
+            where = f"the Dask cluster at {self.scheduler} ({n} worker{'s' if n != 1 else ''} now)"
+        self._say(f"{self.label}: running on {where}; dashboard {self.client.dashboard_link}")
+        return self
+
+    def _wait_for_workers(self) -> int:
+        n = len(self.client.scheduler_info().get("workers", {}))
+        if n == 0:
+            self._say(f"{self.label}: the scheduler has no worker yet; waiting up to {self.connect_timeout:g} s")
+            try:
+                self.client.wait_for_workers(1, timeout=self.connect_timeout)
+            except (OSError, TimeoutError):
+                self.close()
+                raise EngineError(f"no Dask worker joined the scheduler at {self.scheduler} within "
+                                  f"{self.connect_timeout:g} s (start one with `dask worker {self.scheduler}`)") from None
+            n = len(self.client.scheduler_info().get("workers", {}))
+        return n
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self.client is not None and self._futures:
+            try:
+                self.client.cancel(list(self._futures), force=True)
+            except Exception:  # noqa: BLE001 - closing after a lost scheduler must not mask the real error
+                pass
+        self._futures.clear()
+        for thing in (self.client, self.cluster):
+            if thing is not None:
+                try:
+                    thing.close(timeout=10) if thing is self.client else thing.close()
+                except Exception:  # noqa: BLE001 - as above: shutting down is best effort
+                    pass
+        self.client = self.cluster = None
+
+    @property
+    def n_workers(self) -> int:
+        return max(1, len(self.client.scheduler_info().get("workers", {})))
+
+    def _say(self, text: str) -> None:
+        if not self.quiet:
+            print(text, file=sys.stderr, flush=True)
+
+    # ---- jobs ----------------------------------------------------------------------------------
+
+    def submit(self, job: Job, tag: Any = None, *, attempt: int = 1) -> None:
+        """Queue ``job``; its :class:`Done` comes out of the running :meth:`stream` (``tag`` with it)."""
+        from distributed import as_completed
+
+        future = self.client.submit(run_job, job, key=f"ctrack-job-{uuid.uuid4().hex}", pure=False, retries=0)
+        self._futures[future] = (job, tag, attempt)
+        if self._pending is None:
+            self._pending = as_completed([future], loop=self.client.loop)
+        else:
+            self._pending.add(future)
+
+    @property
+    def outstanding(self) -> int:
+        return len(self._futures)
+
+    def stream(self, jobs: Iterable[Job] = (), tag: Any = None, *, desc: str = "jobs") -> Iterator[Done]:
+        """Submit ``jobs`` and yield each :class:`Done` as it finishes; jobs :meth:`submit`-ted while
+        iterating are waited for too. On Ctrl+C the outstanding jobs are cancelled."""
+        for job in jobs:
+            self.submit(job, tag)
+        bar = _Bar(total=self.outstanding, desc=desc)
+        try:
+            while self._futures:
+                future = next(self._pending)
+                job, tag_of, attempt = self._futures.pop(future)
+                done = self._collect(future, job, tag_of, attempt)
+                if done is None:  # resubmitted after a lost worker
+                    continue
+                bar.update(self.outstanding)
+                yield done
+        except KeyboardInterrupt:
+            self.client.cancel(list(self._futures), force=True)
+            self._futures.clear()
+            raise
+        finally:
+            self._pending = None
+            bar.close()
+
+    def _collect(self, future: Any, job: Job, tag: Any, attempt: int) -> Done | None:
+        from distributed import CancelledError
+        from distributed.scheduler import KilledWorker
+
+        status = future.status
+        if status == "finished":
+            return Done(job, tag, future.result(), None)
+        if status == "cancelled":
+            # Cancelled without our asking: the scheduler went away.
+            raise EngineError(f"lost the Dask scheduler{' at ' + self.scheduler if self.scheduler else ''} "
+                              "while jobs were running")
+        try:
+            err = future.exception()
+        except CancelledError:
+            raise EngineError("lost the Dask scheduler while jobs were running") from None
+        if isinstance(err, KilledWorker):
+            if attempt < SUBMISSIONS_PER_JOB:
+                self._say(f"{self.label}: a worker died running {job.describe()}; submitting it once more")
+                self.submit(job, tag, attempt=attempt + 1)
+                return None
+            return Done(job, tag, None, Failure(job, f"its worker died {attempt} times (last: {_one_line(err)})"))
+        return Done(job, tag, None, Failure(job, _one_line(err)))
+
+
+class _Bar:
+    """tqdm over finished jobs on an interactive terminal; nothing in pipes and CI logs."""
+
+    def __init__(self, total: int, desc: str) -> None:
+        self.finished = 0
+        self._tqdm = None
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self._tqdm = tqdm(total=total, desc=desc, file=sys.stderr, leave=False, unit="job")
+
+    def update(self, outstanding: int) -> None:
+        self.finished += 1
+        if self._tqdm is not None:
+            self._tqdm.total = self.finished + outstanding
+            self._tqdm.update(1)
+
+    def close(self) -> None:
+        if self._tqdm is not None:
+            self._tqdm.close()
+
+
+def _one_line(err: BaseException) -> str:
+    """The first line of an error: the message alone for the user-facing kinds, else with its type."""
+    lines = str(err).strip().splitlines()
+    msg = lines[0] if lines else ""
+    return msg if isinstance(err, ValueError) and msg else f"{type(err).__name__}: {msg}".rstrip(": ")

@@ -1,0 +1,63 @@
+"""What ``table``, ``sweep`` and ``tune`` run on: sequence arguments resolved to :class:`SequenceRef`.
+
+An argument is ``synth:NAME[:SEED]``, a dataset folder, or a session of the store (``session:NAME``,
+or a bare NAME that is not a folder); a session's ground truth is the store's annotations, read here
+and shipped with each job (workers never open the store).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from app.jobs.work import SESSION_PREFIX, SequenceRef
+from app.running import SYNTH_PREFIX, open_sequence_arg
+from sessions.frames import GTState
+from sessions.store import Store, default_home, gt_of
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--home", type=Path, default=None,
+                   help="session store for SESSION arguments and studies (default: $CTRACK_HOME, else ./ctrack-data)")
+    p.add_argument("--frames", type=int, default=None, help="frame count for synth: scenarios")
+
+
+def resolve(specs: list[str], *, home: Path | None, frames: int | None = None,
+            store: Store | None = None) -> list[SequenceRef]:
+    """Each argument as a reference a worker can open; errors name the argument. Opens each sequence
+    once here (cheap: no image is decoded) so a bad one fails before any job starts."""
+    refs: list[SequenceRef] = []
+    own_store = None
+    try:
+        for spec in specs:
+            if spec.startswith(SYNTH_PREFIX) or (not spec.startswith(SESSION_PREFIX) and Path(spec).is_dir()):
+                seq = open_sequence_arg(spec, frames=frames)
+                seq.first_box()  # a sequence without any GT box cannot be scored
+                refs.append(SequenceRef(seq.name, spec, frames=frames if spec.startswith(SYNTH_PREFIX) else None))
+                continue
+            name = spec.removeprefix(SESSION_PREFIX)
+            if store is None:
+                own_store = store = Store(home if home is not None else default_home(), check=False)
+            refs.append(session_ref(store, name))
+    finally:
+        if own_store is not None:
+            own_store.close()
+    names = [r.source for r in refs]
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ValueError(f"sequence given twice: {', '.join(repeated)}")
+    return refs
+
+
+def session_ref(store: Store, name: str) -> SequenceRef:
+    """A store session with its current annotations (the store's error names known sessions)."""
+    info = store.get_session(name)
+    store.open_sequence(name)  # refuses a folder that is gone or no longer matches the session
+    revision, annotations = store.snapshot(name)
+    by_frame = {a.frame: a for a in annotations}
+    gt = [gt_of(by_frame.get(i)) for i in range(info.frame_count)]
+    if not any(g.state is GTState.BOX for g in gt):
+        raise ValueError(f"session {name!r} has no annotated box ({len(annotations)} labelled frames): "
+                         "nothing to start a tracker from or score it on")
+    return SequenceRef(name, info.sequence_path, format=info.sequence_format, session=name, gt=tuple(gt),
+                       gt_revision=revision)
