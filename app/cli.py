@@ -31,6 +31,8 @@ COMMANDS = (
     "floor",
     "robot-sim",
     "robot-demo",
+    "sweep",
+    "tune",
 )
 
 

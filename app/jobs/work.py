@@ -157,7 +157,7 @@ def _one_opencv_thread() -> None:
 
 def run_job(job: Job) -> RunRecord:
     """Run ``job`` here and score it (the function Dask workers call)."""
-    from sessions.store.api import software_version
+    from sessions.store import software_version
 
     t0 = time.perf_counter()
     _one_opencv_thread()

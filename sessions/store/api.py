@@ -38,6 +38,7 @@ from sessions.store.db import Database
 from sessions.store.paramsets import ParamSets
 from sessions.store.runs import Runs, owner_is_gone, record_to_json, software_version
 from sessions.store.sessions import IMPORTS_DIR, SequenceOpener, Sessions, open_with_readers
+from sessions.store.studies import Studies
 
 if TYPE_CHECKING:
     from sessions.annotator import Annotator
@@ -91,6 +92,7 @@ class Store:
         self.labels = Annotations(self._db)
         self.param_sets = ParamSets(self._db)
         self.runs = Runs(self._db)
+        self.studies = Studies(self._db)  # sweep/tune studies and tuned parameter sets
 
         # sessions
         self.create_session = self.sessions.create_session

@@ -18,6 +18,12 @@ Layout (version 1):
 * ``runs`` + ``run_frames`` — tracker runs and their per-frame records.
 
 Version 2 adds ``runs.owner`` (``host:pid``) for finding runs orphaned by a killed process.
+
+Version 3 adds the studies of ``ctrack sweep``/``tune`` (:mod:`sessions.store.studies`): ``studies``
+(name, kind, the JSON definition that makes a rerun of the same command resume it), ``study_trials``
+(one per grid point or optimiser trial), ``study_runs`` (each finished job's run record, keyed by
+``sessions.records.run_key``) and ``tuned_params`` (named, versioned parameter sets not tied to one
+session, e.g. a tune's best set).
 """
 
 from __future__ import annotations
@@ -132,9 +138,58 @@ def _v2(conn: sqlite3.Connection) -> None:
     conn.execute("ALTER TABLE runs ADD COLUMN owner TEXT NOT NULL DEFAULT ''")
 
 
+def _v3(conn: sqlite3.Connection) -> None:
+    for stmt in _V3_SQL.split(";\n"):
+        if stmt.strip():
+            conn.execute(stmt)
+
+
+_V3_SQL = """
+CREATE TABLE studies (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    name TEXT NOT NULL UNIQUE,
+    kind TEXT NOT NULL CHECK (kind IN ('sweep', 'tune')),
+    definition_json TEXT NOT NULL,
+    created_at REAL NOT NULL,
+    updated_at REAL NOT NULL
+);
+CREATE TABLE study_trials (
+    study_id INTEGER NOT NULL REFERENCES studies(id) ON DELETE CASCADE,
+    number INTEGER NOT NULL,
+    point_json TEXT NOT NULL,
+    state TEXT NOT NULL CHECK (state IN ('running', 'complete', 'failed')),
+    value REAL,
+    summary_json TEXT,
+    created_at REAL NOT NULL,
+    finished_at REAL,
+    PRIMARY KEY (study_id, number)
+) WITHOUT ROWID;
+CREATE TABLE study_runs (
+    study_id INTEGER NOT NULL REFERENCES studies(id) ON DELETE CASCADE,
+    trial INTEGER NOT NULL,
+    run_key TEXT NOT NULL,
+    record_json TEXT NOT NULL,
+    created_at REAL NOT NULL,
+    PRIMARY KEY (study_id, run_key)
+) WITHOUT ROWID;
+CREATE INDEX study_runs_trial ON study_runs (study_id, trial);
+CREATE TABLE tuned_params (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    name TEXT NOT NULL,
+    version INTEGER NOT NULL,
+    tracker TEXT NOT NULL,
+    params_json TEXT NOT NULL,
+    study_id INTEGER REFERENCES studies(id) ON DELETE SET NULL,
+    note TEXT NOT NULL,
+    created_at REAL NOT NULL,
+    UNIQUE (name, version)
+)
+"""
+
 MIGRATIONS: list[Migration] = [
     Migration(1, "initial schema: sessions, annotations, edit history, parameter sets, runs", _v1),
     Migration(2, "runs.owner: host and process id of the process running it", _v2),
+    Migration(3, "studies of sweep/tune: trials, their run records, tuned parameter sets", _v3),
 ]
 
 SCHEMA_VERSION = len(MIGRATIONS)
