@@ -43,6 +43,10 @@ def open_sequence_arg(spec: str, *, format: str | None = None, frames: int | Non
 def load_params(tracker_name: str, params_file: Path | None = None, preset: str = "default") -> Any:
     """The tracker's parameters: a preset, overridden field by field by a JSON file if given."""
     spec = registry.get(tracker_name)
+    if preset != "default" and preset not in spec.presets:  # a set saved by `ctrack tune --save NAME`
+        from app.jobs.inputs import with_tuned_preset
+
+        spec = with_tuned_preset(spec, preset)
     data = None
     if params_file is not None:
         try:

@@ -244,24 +244,21 @@ def read_records(path: Path | str) -> list[RunRecord]:
         whole = json.loads(text)
     except json.JSONDecodeError:
         whole = None
+    if whole is not None:
+        try:
+            return list(records_in(whole, "record"))
+        except ValueError as err:
+            raise DatasetError(path, str(err)) from None
     out: list[RunRecord] = []
-    try:
-        if whole is not None:
-            return list(records_in(whole, str(path)))
-        for n, line in enumerate(text.splitlines(), 1):
-            if line.strip():
-                try:
-                    obj = json.loads(line)
-                except json.JSONDecodeError as err:
-                    raise DatasetError(path, f"not JSON ({err.msg})", line=n) from None
-                try:
-                    out.extend(records_in(obj, f"line {n}"))
-                except ValueError as err:
-                    raise DatasetError(path, str(err), line=n) from None
-    except ValueError as err:
-        if isinstance(err, DatasetError):
-            raise
-        raise DatasetError(path, str(err)) from None
+    for n, line in enumerate(text.splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            out.extend(records_in(json.loads(line), "record"))
+        except json.JSONDecodeError as err:
+            raise DatasetError(path, f"not JSON ({err.msg})", line=n) from None
+        except ValueError as err:
+            raise DatasetError(path, str(err), line=n) from None
     return out
 
 

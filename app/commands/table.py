@@ -20,9 +20,13 @@ from app.jobs.work import Job, SequenceRef
 from app.running import load_params
 from sessions.evaluate import SeedSummary
 from sessions.jsonable import to_jsonable
-from sessions.records import FORMAT, VERSION, RunRecord
+from sessions.records import RunRecord
 from tracker import registry
 from tracker.params import to_dict
+
+# What a --json line is: one (sequence, tracker) cell, its runs as sessions.records under "records".
+TABLE_FORMAT = "ctrack.table"
+TABLE_VERSION = 1
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -80,8 +84,8 @@ class Cell:
                 "auc": stats(self.auc),
                 "p20": stats(self.p20),
                 "fps_median": statistics.median(self.fps) if self.fps else None,
-                "format": FORMAT,
-                "version": VERSION,
+                "format": TABLE_FORMAT,
+                "version": TABLE_VERSION,
                 "records": [r.to_json() for r in self.records],
             }
         )

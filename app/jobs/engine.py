@@ -36,8 +36,9 @@ from sessions.records import RunRecord
 SUBMISSIONS_PER_JOB = 2
 
 
-class EngineError(RuntimeError):
-    """The cluster cannot be used (scheduler unreachable, no worker joined, scheduler lost)."""
+class EngineError(ValueError):
+    """The cluster cannot be used (scheduler unreachable, no worker joined, scheduler lost). A ValueError
+    because, like bad input, the user fixes it: the CLI prints it as one line."""
 
 
 @dataclass(frozen=True)

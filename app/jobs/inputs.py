@@ -8,12 +8,15 @@ and shipped with each job (workers never open the store).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 from app.jobs.work import SESSION_PREFIX, SequenceRef
 from app.running import SYNTH_PREFIX, open_sequence_arg
 from sessions.frames import GTState
-from sessions.store import Store, default_home, gt_of
+from sessions.errors import StoreError
+from sessions.store import DB_NAME, Store, default_home, gt_of
+from tracker.registry import TrackerSpec
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -61,3 +64,24 @@ def session_ref(store: Store, name: str) -> SequenceRef:
                          "nothing to start a tracker from or score it on")
     return SequenceRef(name, info.sequence_path, format=info.sequence_format, session=name, gt=tuple(gt),
                        gt_revision=revision)
+
+
+def with_tuned_preset(spec: TrackerSpec, name: str) -> TrackerSpec:
+    """``spec`` with the parameter set ``ctrack tune --save NAME`` stored (default store) as preset ``name``.
+
+    Errors name the presets and tuned sets there are. The store is only read, never created."""
+    home = default_home()
+    known = f"presets of {spec.name}: {', '.join(sorted({'default', *spec.presets}))}"
+    if not (home / DB_NAME).is_file():
+        raise ValueError(f"{spec.name} has no preset {name!r} ({known}; no session store at {home} for tuned sets, "
+                         "set CTRACK_HOME)")
+    with Store(home, check=False) as store:
+        try:
+            saved = store.studies.get_params(name)
+        except StoreError:
+            tuned = [p.name for p in store.studies.list_params() if p.tracker == spec.name]
+            raise ValueError(f"{spec.name} has no preset or tuned parameter set {name!r} ({known}; tuned sets in "
+                             f"{home}: {', '.join(tuned) or 'none'})") from None
+    if saved.tracker != spec.name:
+        raise ValueError(f"tuned parameter set {name!r} is for {saved.tracker}, not {spec.name}")
+    return dataclasses.replace(spec, presets={**spec.presets, name: spec.params_from_dict(saved.params)})

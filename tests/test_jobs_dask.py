@@ -1,0 +1,159 @@
+"""The Dask engine with real components: a `dask scheduler` and two `dask worker` processes on loopback,
+a LocalCluster, and one worker — the same sweep gives the same numbers on each; a worker killed under a
+job gets that job retried (and reported after a second death); Ctrl+C and an unreachable scheduler."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from app.cli import main
+from app.jobs.engine import Engine
+from app.jobs.work import Job, SequenceRef
+from tests.jobs_helpers import dask_cluster, group_alive, moving_target_sequence
+from tracker import registry
+from tracker.params import to_dict
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def sequences(tmp_path_factory) -> list[Path]:
+    root = tmp_path_factory.mktemp("seqs")
+    return [moving_target_sequence(root, f"s{i}", 30, seed=i) for i in range(2)]
+
+
+def _sweep(sequences: list[Path], home: Path, capsys, *where: str) -> dict:
+    argv = ["sweep", *map(str, sequences), "--tracker", "ct", "--grid", "search_radius_px=8,16", "--seeds", "2",
+            "--json", "--home", str(home), *where]
+    assert main(argv) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def _numbers(result: dict) -> dict:
+    """Every run's scores by its key (fps and timings differ from run to run; scores must not)."""
+    return {json.dumps([r["source"], r["point"], r["seed"]]): (r["metrics"], r["frames"]["iou"])
+            for r in result["records"]}
+
+
+def test_sweep_on_a_real_cluster_matches_local_cluster_and_one_worker(sequences, tmp_path, capsys):
+    with dask_cluster(tmp_path / "cluster") as address:
+        on_cluster = _sweep(sequences, tmp_path / "h1", capsys, "--scheduler", address)
+    local = _sweep(sequences, tmp_path / "h2", capsys, "--workers", "2")
+    single = _sweep(sequences, tmp_path / "h3", capsys, "--workers", "1")
+    assert len(on_cluster["records"]) == 2 * 2 * 2
+    assert _numbers(on_cluster) == _numbers(local) == _numbers(single)
+    means = [[(p["point"], p["mean"]["sr"], p["mean"]["auc"]) for p in r["points"]] for r in (on_cluster, local, single)]
+    assert means[0] == means[1] == means[2]
+    # Seeds matter for CT, so equal numbers are not an accident of a deterministic tracker.
+    srs = {(r["point"]["search_radius_px"], r["source"]): [] for r in local["records"]}
+    for r in local["records"]:
+        srs[(r["point"]["search_radius_px"], r["source"])].append(json.dumps(r["frames"]["box"]))
+    assert any(len(set(v)) > 1 for v in srs.values())
+
+
+def _long_jobs(tmp_path: Path, n_jobs: int) -> list[Job]:
+    seq = moving_target_sequence(tmp_path, "long", 400, seed=7, size=(240, 320))
+    params = to_dict(registry.get("ct").default_params())
+    return [Job(SequenceRef("long", str(seq)), "ct", params, seed) for seed in range(n_jobs)]
+
+
+def _kill_worker_running_a_job(eng: Engine, times: int, killed: list[int]) -> None:
+    """Kill (SIGKILL) the worker process that is running a job, ``times`` times, waiting for each job to start."""
+    deadline = time.monotonic() + 240
+    while len(killed) < times and time.monotonic() < deadline:
+        busy = [addr for addr, keys in eng.client.processing().items() if keys]
+        if busy:
+            pids = eng.client.run(os.getpid, workers=busy[:1])
+            time.sleep(0.5)  # let it get into the job
+            for pid in pids.values():
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+            time.sleep(3)  # the scheduler notices; the nanny restarts the worker
+        time.sleep(0.2)
+
+
+def test_a_job_whose_worker_dies_is_retried_once_and_reported_after_a_second_death(tmp_path, capsys):
+    # allowed-failures 0: the scheduler hands a lost job back at once, so the retry seen is the engine's.
+    env = {"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0"}
+    with dask_cluster(tmp_path / "cluster", n_workers=2, env=env) as address:
+        jobs = _long_jobs(tmp_path, 2)
+        with Engine(scheduler=address, connect_timeout=60) as eng:
+            killed: list[int] = []
+            for j in jobs:
+                eng.submit(j)
+            killer = threading.Thread(target=_kill_worker_running_a_job, args=(eng, 1, killed), daemon=True)
+            killer.start()
+            done = list(eng.stream())
+            killer.join()
+        assert len(killed) == 1
+        assert sorted(d.job.seed for d in done) == [0, 1]
+        assert all(d.record is not None for d in done), [d.failure for d in done]
+        assert "a worker died running ct on long seed" in capsys.readouterr().err
+
+        with Engine(scheduler=address, connect_timeout=60) as eng:
+            killed = []
+            eng.submit(jobs[0])
+            killer = threading.Thread(target=_kill_worker_running_a_job, args=(eng, 2, killed), daemon=True)
+            killer.start()
+            done = list(eng.stream())
+            killer.join()
+        assert len(killed) == 2
+        assert len(done) == 1 and done[0].record is None
+        assert "its worker died 2 times" in done[0].failure.reason
+
+
+def test_an_unreachable_scheduler_is_one_line(sequences, capsys):
+    import socket
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    code = main(["table", "--trackers", "static", str(sequences[0]), "--scheduler", f"tcp://127.0.0.1:{port}",
+                 "--connect-timeout", "2"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert f"cannot reach the Dask scheduler at tcp://127.0.0.1:{port}" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_ctrl_c_cancels_cleanly(tmp_path):
+    seq = moving_target_sequence(tmp_path, "long", 400, seed=3, size=(240, 320))
+    argv = [str(Path(sys.executable).parent / "ctrack"), "sweep", str(seq), "--tracker", "ct", "--grid",
+            "search_radius_px=8,12,16,20", "--seeds", "3", "--workers", "2", "--home", str(tmp_path / "home")]
+    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+                         start_new_session=True, text=True,
+                         # The child's own SIGINT disposition, whatever the launching shell's (a terminal's Ctrl+C).
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.default_int_handler))
+    try:
+        deadline = time.monotonic() + 180
+        err_lines = []
+        while time.monotonic() < deadline:
+            line = p.stderr.readline()
+            err_lines.append(line)
+            if "running on a local cluster" in line or not line:
+                break
+        assert any("running on a local cluster" in x for x in err_lines), "".join(err_lines)
+        time.sleep(3)
+        os.killpg(p.pid, signal.SIGINT)  # what Ctrl+C in a terminal does: the whole foreground group
+        out, err = p.communicate(timeout=120)
+        err = "".join(err_lines) + err
+        assert p.returncode == 130, err
+        assert "ctrack sweep: interrupted" in err
+        assert "Traceback" not in err, err
+        deadline = time.monotonic() + 60
+        while group_alive(p.pid) and time.monotonic() < deadline:
+            time.sleep(0.5)
+        assert not group_alive(p.pid), "worker processes outlived ctrack"
+    finally:
+        if group_alive(p.pid):
+            os.killpg(p.pid, signal.SIGKILL)
+        p.wait(timeout=30)
