@@ -36,12 +36,22 @@ def test_params_reach_opencv():
         assert getattr(ours, name) == getattr(defaults, name), name
 
 
-def test_mil_follows_a_slow_target():
+def _last_box_and_details() -> tuple[BoxXYWH, list[bool]]:
     frames, boxes = _drifting()
     recs = list(run_sequence(registry.create("mil"), ((f, None) for f in frames), boxes[0]))
-    last, true = recs[-1].box_xywh, boxes[-1]
+    return recs[-1].box_xywh, [isinstance(r.detail, MILDetail) for r in recs[1:]]
+
+
+def test_mil_follows_a_slow_target():
+    # In a fresh process: cv2.TrackerMIL's result depends on what the process did before (not on
+    # cv2.setRNGSeed: other tests' OpenCV and Dask activity moved its last box by up to 9 px).
+    import multiprocessing
+
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        last, details = pool.apply(_last_box_and_details)
+    true = _drifting()[1][-1]
     assert abs(last.x - true.x) <= 4 and abs(last.y - true.y) <= 4
-    assert all(isinstance(r.detail, MILDetail) for r in recs[1:])
+    assert all(details)
 
 
 class _FailingCV:

@@ -24,6 +24,7 @@ import argparse
 import logging
 import os
 import sys
+import time
 import uuid
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -110,10 +111,12 @@ class Engine:
             n = self.requested_workers or os.cpu_count() or 1
             # The scheduler runs in this process: let it give up on a job at its first dead worker, so
             # the one retry is ours (SUBMISSIONS_PER_JOB) and says so.
-            with dask.config.set({"distributed.scheduler.allowed-failures": 0,
-                                  "distributed.worker.daemon": False}):
-                self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                            dashboard_address=self.dashboard, silence_logs=logging.ERROR)
+            try:
+                with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+                    self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                                dashboard_address=self.dashboard, silence_logs=logging.ERROR)
+            except (OSError, RuntimeError, TimeoutError) as err:
+                raise EngineError(f"cannot start a local Dask cluster of {n} workers ({_one_line(err)})") from None
             self.client = Client(self.cluster, set_as_default=False)
             where = f"a local cluster of {n} worker process{'es' if n != 1 else ''}"
         else:
@@ -190,6 +193,7 @@ class Engine:
         for job in jobs:
             self.submit(job, tag)
         bar = _Bar(total=self.outstanding, desc=desc)
+        t0, work_s = time.perf_counter(), 0.0
         try:
             while self._futures:
                 future = next(self._pending)
@@ -198,7 +202,11 @@ class Engine:
                 if done is None:  # resubmitted after a lost worker
                     continue
                 bar.update(self.outstanding)
+                work_s += done.record.job_s if done.record is not None else 0.0
                 yield done
+            if bar.finished:
+                self._say(f"{self.label}: {bar.finished} jobs finished in {time.perf_counter() - t0:.2f} s on "
+                          f"{self.n_workers} worker{'s' if self.n_workers != 1 else ''} ({work_s:.2f} s of job time)")
         except KeyboardInterrupt:
             self.client.cancel(list(self._futures), force=True)
             self._futures.clear()
