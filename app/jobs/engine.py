@@ -21,12 +21,16 @@ What the engine promises:
 from __future__ import annotations
 
 import argparse
+import collections
+import contextlib
 import logging
 import os
+import signal
 import sys
+import threading
 import time
 import uuid
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -189,26 +193,38 @@ class Engine:
 
     def stream(self, jobs: Iterable[Job] = (), tag: Any = None, *, desc: str = "jobs") -> Iterator[Done]:
         """Submit ``jobs`` and yield each :class:`Done` as it finishes; jobs :meth:`submit`-ted while
-        iterating are waited for too. On Ctrl+C the outstanding jobs are cancelled."""
+        iterating are waited for too. On Ctrl+C the outstanding jobs are cancelled.
+
+        Ctrl+C is held back while the stream runs (a KeyboardInterrupt inside one of Dask's synchronous
+        client calls makes distributed print a traceback of its own) and raised between jobs."""
         for job in jobs:
             self.submit(job, tag)
         bar = _Bar(total=self.outstanding, desc=desc)
         t0, work_s = time.perf_counter(), 0.0
+        ready: collections.deque[Any] = collections.deque()
         try:
-            while self._futures:
-                future = next(self._pending)
-                job, tag_of, attempt = self._futures.pop(future)
-                done = self._collect(future, job, tag_of, attempt)
-                if done is None:  # resubmitted after a lost worker
-                    continue
-                bar.update(self.outstanding)
-                work_s += done.record.job_s if done.record is not None else 0.0
-                yield done
+            with _ctrl_c_deferred() as pressed:
+                while self._futures:
+                    while not ready:
+                        ready.extend(self._pending.next_batch(block=False))
+                        if pressed():
+                            raise KeyboardInterrupt
+                        if not ready:
+                            time.sleep(0.01)
+                    future = ready.popleft()
+                    job, tag_of, attempt = self._futures.pop(future)
+                    done = self._collect(future, job, tag_of, attempt)
+                    if done is None:  # resubmitted after a lost worker
+                        continue
+                    bar.update(self.outstanding)
+                    work_s += done.record.job_s if done.record is not None else 0.0
+                    yield done
             if bar.finished:
                 self._say(f"{self.label}: {bar.finished} jobs finished in {time.perf_counter() - t0:.2f} s on "
                           f"{self.n_workers} worker{'s' if self.n_workers != 1 else ''} ({work_s:.2f} s of job time)")
         except KeyboardInterrupt:
-            self.client.cancel(list(self._futures), force=True)
+            with _ctrl_c_deferred():  # a second Ctrl+C while cancelling must not land inside Dask either
+                self.client.cancel(list(self._futures), force=True)
             self._futures.clear()
             raise
         finally:
@@ -237,6 +253,29 @@ class Engine:
                 return None
             return Done(job, tag, None, Failure(job, f"its worker died {attempt} times (last: {_one_line(err)})"))
         return Done(job, tag, None, Failure(job, _one_line(err)))
+
+
+@contextlib.contextmanager
+def _ctrl_c_deferred() -> Iterator[Callable[[], bool]]:
+    """While inside, SIGINT only records that Ctrl+C was pressed (yields the question "was it?");
+    a second Ctrl+C raises at once. Outside the main thread, signals are not ours to handle: no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: False
+        return
+    pressed = []
+
+    def handler(signum: int, frame: Any) -> None:
+        if pressed:
+            raise KeyboardInterrupt
+        pressed.append(signum)
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield lambda: bool(pressed)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if pressed:
+        raise KeyboardInterrupt
 
 
 class _Bar:
