@@ -23,6 +23,10 @@ A record is a JSON object (format ``ctrack.run``, version 1)::
                             (then gt[i] is a box and the frame fails every precision threshold)
         box[i]              tracker box [x, y, w, h] (0-based px); null = absent or before start_frame
         gt[i]               [x, y, w, h], "absent", or null (unlabelled)
+        score[i]            the tracker's confidence (``StepResult.score``); null = none or before start_frame
+        feedback_row[i], feedback_mode[i]
+                            for trackers whose per-frame detail has a Table 1 ``row_id`` and a ``mode``
+                            (``rgbd``): the fired row and the feedback mode; the two keys are null otherwise
 
 Success curves are read from ``iou`` (scored frames), precision curves from ``centre_error_px`` over
 the frames whose ``gt`` is a box; :meth:`RunFrames.frame_scores` gives exactly the arrays of
@@ -47,7 +51,7 @@ import numpy as np
 from sessions.errors import DatasetError
 from sessions.evaluate import FrameScores, SequenceScore
 from sessions.frames import GroundTruth, GTState
-from tracker.types import BoxXYWH
+from tracker.types import BoxXYWH, FrameRecord
 
 FORMAT = "ctrack.run"
 VERSION = 1
@@ -75,9 +79,25 @@ class RunFrames:
     centre_error_px: tuple[float | None, ...]
     box: tuple[tuple[float, float, float, float] | None, ...]
     gt: tuple[tuple[float, float, float, float] | str | None, ...]
+    score: tuple[float | None, ...]
+    feedback_row: tuple[int | None, ...] | None = None
+    feedback_mode: tuple[str | None, ...] | None = None
 
     @classmethod
-    def of(cls, gt: Sequence[GroundTruth], boxes: Sequence[BoxXYWH | None], scores: FrameScores) -> RunFrames:
+    def of(cls, gt: Sequence[GroundTruth], boxes: Sequence[BoxXYWH | None], scores: FrameScores,
+           records: Iterable[FrameRecord] = ()) -> RunFrames:
+        """The arrays of one run: ``records`` (the tracker's per-frame output) give score and feedback."""
+        n = len(gt)
+        confidence: list[float | None] = [None] * n
+        rows: list[int | None] = [None] * n
+        modes: list[str | None] = [None] * n
+        for r in records:
+            confidence[r.index] = None if r.score is None else _num(float(r.score))
+            row = getattr(r.detail, "row_id", None)
+            if row is not None:
+                mode = getattr(r.detail, "mode", None)
+                rows[r.index], modes[r.index] = int(row), None if mode is None else str(getattr(mode, "value", mode))
+        has_feedback = any(v is not None for v in rows)
         return cls(
             iou=tuple(None if math.isnan(v) else round(float(v), 6) for v in scores.iou),
             centre_error_px=tuple(_num(round(float(v), 4)) if math.isfinite(v) else None
@@ -85,6 +105,9 @@ class RunFrames:
             box=tuple(None if b is None else tuple(_box_json(b)) for b in boxes),  # type: ignore[misc]
             gt=tuple(tuple(_box_json(g.box_xywh)) if g.state is GTState.BOX else  # type: ignore[misc]
                      ("absent" if g.state is GTState.ABSENT else None) for g in gt),
+            score=tuple(confidence),
+            feedback_row=tuple(rows) if has_feedback else None,
+            feedback_mode=tuple(modes) if has_feedback else None,
         )
 
     def frame_scores(self) -> FrameScores:
@@ -99,22 +122,28 @@ class RunFrames:
     def to_json(self) -> dict[str, Any]:
         return {"iou": list(self.iou), "centre_error_px": list(self.centre_error_px),
                 "box": [None if b is None else list(b) for b in self.box],
-                "gt": [list(g) if isinstance(g, tuple) else g for g in self.gt]}
+                "gt": [list(g) if isinstance(g, tuple) else g for g in self.gt], "score": list(self.score),
+                "feedback_row": None if self.feedback_row is None else list(self.feedback_row),
+                "feedback_mode": None if self.feedback_mode is None else list(self.feedback_mode)}
 
     @classmethod
     def from_json(cls, data: Any, n_frames: int, where: str) -> RunFrames:
         if not isinstance(data, dict):
             raise ValueError(f"{where}: 'frames' must be an object or null")
         arrays = {}
-        for key in ("iou", "centre_error_px", "box", "gt"):
+        for key in ("iou", "centre_error_px", "box", "gt", "score", "feedback_row", "feedback_mode"):
             values = data.get(key)
+            if values is None and key.startswith("feedback_"):
+                arrays[key] = None
+                continue
             if not isinstance(values, list) or len(values) != n_frames:
                 raise ValueError(f"{where}: frames.{key} must be a list of n_frames = {n_frames} values")
             arrays[key] = values
-        for key in ("iou", "centre_error_px"):
-            for i, v in enumerate(arrays[key]):
-                if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
-                    raise ValueError(f"{where}: frames.{key}[{i}] must be a number or null, got {v!r}")
+        for key, kinds in (("iou", (int, float)), ("centre_error_px", (int, float)), ("score", (int, float)),
+                           ("feedback_row", int), ("feedback_mode", str)):
+            for i, v in enumerate(arrays[key] or ()):
+                if v is not None and (isinstance(v, bool) or not isinstance(v, kinds)):
+                    raise ValueError(f"{where}: frames.{key}[{i}] has the wrong type ({v!r})")
 
         def box(v: Any, i: int, key: str, absent_ok: bool = False) -> Any:
             if v is None or (absent_ok and v == "absent"):
@@ -126,7 +155,9 @@ class RunFrames:
 
         return cls(tuple(arrays["iou"]), tuple(arrays["centre_error_px"]),
                    tuple(box(v, i, "box") for i, v in enumerate(arrays["box"])),
-                   tuple(box(v, i, "gt", True) for i, v in enumerate(arrays["gt"])))
+                   tuple(box(v, i, "gt", True) for i, v in enumerate(arrays["gt"])), tuple(arrays["score"]),
+                   None if arrays["feedback_row"] is None else tuple(arrays["feedback_row"]),
+                   None if arrays["feedback_mode"] is None else tuple(arrays["feedback_mode"]))
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from sessions.evaluate import evaluate
 from sessions.frames import ABSENT, UNLABELLED, GroundTruth
 from sessions.records import VERSION, RunFrames, RunRecord, read_records
 from tests.jobs_helpers import moving_target_sequence
+from tracker.feedback import Mode
 from tracker.types import BoxXYWH
 
 
@@ -27,6 +28,17 @@ def test_frames_give_back_exactly_the_evaluation_arrays():
     np.testing.assert_array_equal(np.isinf(back.centre_error_px), np.isinf(score.frames.centre_error_px))
     assert math.isinf(back.centre_error_px[3]) and math.isnan(back.centre_error_px[1])
     assert frames.gt[1] == "absent" and frames.gt[2] is None and frames.box[1] is None
+    assert frames.feedback_row is None  # no records with a Table 1 row
+
+
+def test_rgbd_records_carry_confidence_and_the_table1_row_and_mode(tmp_path, capsys):
+    seq = moving_target_sequence(tmp_path, "s", 12, seed=2)
+    assert main(["table", "--trackers", "rgbd", str(seq), "--json", "--workers", "1"]) == 0
+    rec = RunRecord.from_json(json.loads(capsys.readouterr().out)["records"][0])
+    assert rec.frames is not None and rec.frames.feedback_row is not None
+    assert all(isinstance(r, int) for r in rec.frames.feedback_row[1:])  # frame 0 is the init
+    assert set(rec.frames.feedback_mode[1:]) <= {m.value for m in Mode} and None not in rec.frames.feedback_mode[1:]
+    assert any(s is not None for s in rec.frames.score)
 
 
 def test_table_json_keeps_its_keys_and_its_records_read_back(tmp_path, capsys):

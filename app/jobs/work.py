@@ -175,5 +175,5 @@ def run_job(job: Job) -> RunRecord:
         fps=outcome.stats.fps, tracker_s=outcome.stats.tracker_s, job_s=time.perf_counter() - t0,
         worker=f"{socket.gethostname()}:{os.getpid()}", software_version=software_version(),
         point=dict(job.point), session=job.sequence.session, gt_revision=job.sequence.gt_revision,
-        frames=RunFrames.of(gt, outcome.boxes, score.frames) if job.keep_frames else None,
+        frames=RunFrames.of(gt, outcome.boxes, score.frames, outcome.records) if job.keep_frames else None,
     )
