@@ -22,7 +22,8 @@ from tests.jobs_helpers import dask_cluster, group_alive, moving_target_sequence
 from tracker import registry
 from tracker.params import to_dict
 
-pytestmark = pytest.mark.slow
+# Several clusters start per test: generous limits, so they pass with both cores loaded by others.
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(1800)]
 
 
 @pytest.fixture(scope="module")

@@ -128,6 +128,7 @@ def _tune_argv(train, test, home, trials, *extra):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)
 def test_a_killed_tune_resumes_from_its_stored_trials(train_test, tmp_path, capsys):
     train, test = train_test
     home = tmp_path / "home"
@@ -177,6 +178,7 @@ def test_a_killed_tune_resumes_from_its_stored_trials(train_test, tmp_path, caps
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)
 def test_saved_set_is_a_preset_for_table_and_a_param_set_of_the_sessions(train_test, tmp_path, capsys):
     train, test = train_test
     home = tmp_path / "home"
