@@ -260,3 +260,92 @@ def test_eval_protocols_and_vot_lt_confidences(tmp_path, capsys):
     trace.write_text('{"frame": 99, "score": 1}\n')
     assert main(["eval", str(seq), str(out), "--protocol", "vot-lt", "--confidence", str(trace)]) == 2
     assert "t.jsonl:line 1: frame 99 outside" in capsys.readouterr().err
+
+
+# ---- reports of table / sweep results and of stored studies -----------------------------------------
+
+
+@pytest.fixture(scope="module")
+def table_run(tmp_path_factory) -> tuple[list[dict], str, object]:
+    """One small table (2 trackers, 2 sequences, ct on 2 seeds) with --json and --plots: its cells, its
+    stderr and the plots folder."""
+    import contextlib
+    import io
+
+    tmp = tmp_path_factory.mktemp("table")
+    plots = tmp / "plots"
+    argv = ["table", "--trackers", "ct,static", "--seeds", "2", "synth:note:0", "synth:book:1",
+            "--frames", "30", "--workers", "1", "--json", "--home", str(tmp / "home"), "--plots", str(plots)]
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        assert main(argv) == 0, err.getvalue()
+    return [json.loads(line) for line in out.getvalue().splitlines()], err.getvalue(), plots
+
+
+def test_report_of_a_table_json_file_scores_as_the_table_did(table_run, tmp_path, capsys):
+    cells, _, _ = table_run
+    results = tmp_path / "table.jsonl"
+    results.write_text("".join(json.dumps(c) + "\n" for c in cells))
+    out = tmp_path / "table.html"
+    assert main(["report", str(results), "--out", str(out)]) == 0
+    assert "report: 2 tracker(s) × 2 sequence(s)" in capsys.readouterr().err
+    from app.commands.report import load_inputs
+
+    records = load_inputs([str(results)], None)
+    assert sorted((r.sequence, r.name, tuple(r.seeds)) for r in records) == sorted(
+        (c["sequence"], c["tracker"], (0, 1) if c["tracker"] == "ct" else (0,)) for c in cells)
+    by_key = {(r.sequence, r.name): r for r in records}
+    for c in cells:
+        scores = by_key[(c["sequence"], c["tracker"])].scores()
+        assert [s.sr for s in scores] == pytest.approx([r["metrics"]["sr"] for r in c["records"]])
+        assert [s.auc for s in scores] == pytest.approx([r["metrics"]["auc"] for r in c["records"]])
+    assert len(_images(out.read_text())) == 2 + 2 * 2  # overall success/precision + the two per sequence
+
+
+def test_table_plots_writes_the_report_figures_as_png_and_svg(table_run):
+    _, err, plots = table_run
+    files = sorted(p.name for p in plots.iterdir())
+    assert f"ctrack table: {len(files)} plot files in {plots}" in err
+    stems = {f.rsplit(".", 1)[0] for f in files}
+    assert len(files) == 2 * len(stems) and len(stems) == 2 + 2 * 2  # png + svg of every figure
+    assert all((plots / f).read_bytes().startswith(b"\x89PNG") for f in files if f.endswith(".png"))
+    assert all(b"<svg" in (plots / f).read_bytes()[:2000] for f in files if f.endswith(".svg"))
+
+
+def test_report_of_a_sweep_draws_one_curve_per_point_from_its_file_or_its_study(tmp_path, capsys):
+    home = tmp_path / "home"
+    argv = ["sweep", "synth:note:0", "--tracker", "ct", "--grid", "search_radius_px=15,30", "--seeds", "2",
+            "--frames", "30", "--workers", "1", "--json", "--home", str(home), "--study", "radius"]
+    assert main(argv) == 0
+    result = capsys.readouterr().out
+    (tmp_path / "sweep.json").write_text(result)
+    from app.commands.report import load_inputs
+
+    for source in (str(tmp_path / "sweep.json"), "study:radius"):
+        records = load_inputs([source], home)
+        assert sorted(r.name for r in records) == ["ct search_radius_px=15", "ct search_radius_px=30"]
+        assert all(r.seeds == [0, 1] for r in records)
+        point_sr = {tuple(p["point"].values())[0]: p["mean"]["sr"] for p in json.loads(result)["points"]}
+        for r in records:
+            radius = float(r.name.rsplit("=", 1)[1])
+            assert np.mean([s.sr for s in r.scores()]) == pytest.approx(point_sr[radius])
+    out = tmp_path / "sweep.html"
+    assert main(["report", "study:radius", "--home", str(home), "--out", str(out)]) == 0
+    assert "ct search_radius_px=15" in out.read_text()
+
+
+def test_a_report_of_summary_only_runs_or_a_missing_input_is_one_line(table_run, tmp_path, capsys):
+    from sessions.records import RunRecord
+
+    cells, _, _ = table_run
+    bare = [RunRecord.from_json(r).without_frames().to_json() for r in cells[0]["records"]]
+    summary_only = tmp_path / "trials.jsonl"
+    summary_only.write_text("".join(json.dumps(r) + "\n" for r in bare))
+    out = tmp_path / "r.html"
+    for argv, message in (([str(summary_only)], "no run has per-frame data"),
+                          ([str(tmp_path / "missing.json")], "no such results file"),
+                          (["study:nothing", "--home", str(tmp_path / "home")], "no study 'nothing'")):
+        assert main(["report", *argv, "--out", str(out)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], err
+    assert not out.exists()

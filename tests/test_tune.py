@@ -188,9 +188,13 @@ def test_saved_set_is_a_preset_for_table_and_a_param_set_of_the_sessions(train_t
     assert main(args) == 0
     out = capsys.readouterr().out
     assert "generalisation gap:" in out and "saved as parameter set 'mine'" in out
+    # The same command again resumes the finished study (no new trials) and saves a second version; --json says so.
+    assert main([*args, "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["saved"] == {"name": "mine", "version": 2, "sessions": ["annotated"]}
     with Store(home) as store:
         saved = store.studies.get_params("mine")
-        assert store.get_params("annotated", "mine").params == saved.params
+        assert saved.version == 2 and store.get_params("annotated", "mine").params == saved.params
     os.environ["CTRACK_HOME"] = str(home)
     try:
         assert main(["table", "--trackers", "ct", str(test[0]), "--preset", "ct=mine", "--json", "--workers", "1"]) == 0

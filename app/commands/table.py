@@ -50,6 +50,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     out.add_argument("--markdown", action="store_true", help="print a Markdown table")
     out.add_argument("--json", action="store_true",
                      help="print one JSON object per (sequence, tracker), its runs as records (sessions.records)")
+    p.add_argument("--plots", type=Path, default=None, metavar="DIR",
+                   help="also write the success and precision plots (overall and per sequence) as PNG and SVG "
+                   "into DIR, as ctrack report draws them")
     inputs.add_arguments(p)
     engine.add_arguments(p)
     p.set_defaults(run=run)
@@ -175,6 +178,12 @@ def run(args: argparse.Namespace) -> int:
             print(json.dumps(c.as_json()))
     elif cells:
         print(render_table(cells, trackers, markdown=args.markdown, seeds=len(seeds)))
+    if args.plots is not None and records:
+        from app.report.plots import write_plots  # matplotlib: only when plots are asked for
+        from app.report.records import records_from_run_records
+
+        written = write_plots(records_from_run_records(records, "ctrack table"), args.plots)
+        print(f"ctrack table: {len(written)} plot files in {args.plots}", file=sys.stderr)
     for line in failures:
         print(f"ctrack table: failed: {line}", file=sys.stderr)
     if failures:

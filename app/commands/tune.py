@@ -384,7 +384,7 @@ def run(args: argparse.Namespace) -> int:
             sessions = sorted({r.session for r in refs + test_refs if r.session})
             for s in sessions:
                 store.save_params(s, args.save, args.tracker, best_params, note=result["summary_line"])
-            result["saved"] = {"name": saved.name, "version": saved.version, "sessions": sessions}
+            result["json"]["saved"] = {"name": saved.name, "version": saved.version, "sessions": sessions}
             if not args.json:
                 print(f"saved as parameter set {saved.name!r} (version {saved.version})"
                       + (f" and in sessions {', '.join(sessions)}" if sessions else "")

@@ -7,9 +7,9 @@ came from (parameters, command, software version). Scores are always computed fr
 ``sessions.evaluate``, so a report can apply any protocol.
 
 Records are built from stored runs of the session store (:func:`records_from_runs`: runs of one
-session with the same tracker and parameters become the seeds of one record) and from live runs
-(:func:`run_trace`). Results files written by ``ctrack table/sweep --json`` are read through the
-run-record format of the Dask work (issue #17) once it is on main.
+session with the same tracker and parameters become the seeds of one record), from run records
+(:mod:`sessions.records`: what ``ctrack table/sweep/tune --json`` print and studies store;
+:func:`records_from_run_records`) and from live runs (:func:`run_trace`).
 """
 
 from __future__ import annotations
@@ -22,7 +22,8 @@ from typing import Any
 
 from app.running import TrackOutcome
 from sessions.evaluate import Protocol, SequenceScore, evaluate
-from sessions.frames import GroundTruth
+from sessions.frames import ABSENT, UNLABELLED, GroundTruth
+from sessions.records import RunRecord
 from tracker.types import BoxXYWH
 
 
@@ -159,3 +160,55 @@ def records_from_runs(store: Any, run_ids: Iterable[int]) -> list[ResultsRecord]
             where=f"run{'s' * (len(ids) > 1)} {', '.join(map(str, ids))}",
         ))
     return records
+
+
+def records_from_run_records(runs: Iterable[RunRecord], where: str = "records") -> list[ResultsRecord]:
+    """Run records (``table/sweep/tune --json``, a study's runs) as report records: runs on one sequence
+    with the same tracker, parameters and first frame are the seeds of one record.
+
+    A tracker run with one parameter set is labelled with its name; with several (a sweep), each set
+    is labelled with its point (``rgbd lambda1_px=15``), so the overall curves compare the points.
+    Summary-only records (a tune's trials keep no per-frame data) are left out; ValueError when
+    nothing is left."""
+    from app.jobs.space import format_point
+
+    kept = [r for r in runs if r.frames is not None]
+    if not kept:
+        raise ValueError(f"{where}: no run has per-frame data (a tune keeps only summaries of its trials; its "
+                         "--test runs, sweep --json and table --json keep them)")
+    configs: dict[str, list[str]] = {}  # tracker -> its distinct parameter sets, in order of appearance
+    for r in kept:
+        text = json.dumps(dict(r.params), sort_keys=True)
+        if text not in configs.setdefault(r.tracker, []):
+            configs[r.tracker].append(text)
+    groups: dict[tuple[str, str, str, int], list[RunRecord]] = {}
+    for r in kept:
+        groups.setdefault((r.source, r.tracker, json.dumps(dict(r.params), sort_keys=True), r.start_frame),
+                          []).append(r)
+    out = []
+    for (source, tracker, params_text, start), members in groups.items():
+        members.sort(key=lambda r: r.seed)
+        first = members[0]
+        if len(configs[tracker]) == 1:
+            label = tracker
+        elif first.point:
+            label = f"{tracker} {format_point(first.point)}"
+        else:
+            label = f"{tracker} #{configs[tracker].index(params_text) + 1}"
+        traces = []
+        for r in members:
+            frames = r.frames
+            assert frames is not None
+            boxes = tuple(None if b is None else BoxXYWH(*b) for b in frames.box[start:])
+            traces.append(RunTrace(r.seed, r.fps, boxes, tuple(frames.score[start:]),
+                                   None if frames.feedback_row is None else tuple(frames.feedback_row[start:]),
+                                   None if frames.feedback_mode is None else tuple(frames.feedback_mode[start:])))
+        gt = tuple(GroundTruth.box(*g) if isinstance(g, tuple) else ABSENT if g == "absent" else UNLABELLED
+                   for g in first.frames.gt[start:])  # type: ignore[union-attr]
+        point = f", point {format_point(first.point)}" if first.point else ""
+        out.append(ResultsRecord(
+            sequence=first.sequence, tracker=tracker, gt=gt, runs=tuple(traces), label=label, source=source,
+            first_frame=start, params=dict(first.params),
+            command=f"{tracker} seeds {', '.join(str(r.seed) for r in members)}{point} from {where}",
+            software_version=first.software_version, where=where))
+    return out
