@@ -32,6 +32,7 @@ from app.cli import main
 from sessions.frames import Frame, GroundTruth
 from sessions.readers import write_sequence
 from sessions.store import Store
+from tests.aio_thread import run_in_thread
 from tests.conftest import REPO
 
 NOBODY = 65534
@@ -383,7 +384,7 @@ def case_web_malformed_websocket_message(tmp: Path) -> Outcome:
                 pass
 
     try:
-        asyncio.run(send())
+        run_in_thread(send)
     finally:
         server.stop()
         logger.removeHandler(handler)

@@ -21,6 +21,7 @@ import websockets
 
 from app.web.zipimport import DiskUpload, client_facing
 from sessions.errors import DatasetError
+from tests.aio_thread import run_in_thread
 
 PART = 512 * 1024
 
@@ -74,7 +75,7 @@ class _Harness:
                 await asyncio.get_running_loop().run_in_executor(None, self.done.wait, 60)
                 drain.cancel()
 
-        asyncio.run(go())
+        run_in_thread(go, timeout_s=180)
 
     def close(self) -> None:
         self.server.stop()
