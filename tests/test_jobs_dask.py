@@ -129,7 +129,8 @@ def test_an_unreachable_scheduler_is_one_line(sequences, capsys):
 def test_ctrl_c_cancels_cleanly(tmp_path):
     seq = moving_target_sequence(tmp_path, "long", 400, seed=3, size=(240, 320))
     argv = [str(Path(sys.executable).parent / "ctrack"), "sweep", str(seq), "--tracker", "ct", "--grid",
-            "search_radius_px=8,12,16,20", "--seeds", "3", "--workers", "2", "--home", str(tmp_path / "home")]
+            "search_radius_px=8,12,16,20", "--seeds", "3", "--workers", "2", "--home", str(tmp_path / "home"),
+            "--verbose"]  # its "running on a local cluster" line says the cluster is up
     p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
                          start_new_session=True, text=True,
                          # The child's own SIGINT disposition, whatever the launching shell's (a terminal's Ctrl+C).

@@ -8,9 +8,14 @@ same (shared) path.
 
 What the engine promises:
 
-* a progress bar over finished jobs, and the Dask dashboard link on start;
+* on an interactive terminal (or with ``--verbose``): a progress bar over finished jobs, the Dask
+  dashboard link on start and the jobs' total time at the end; in pipes and logs a run that goes well
+  prints nothing of its own, and a failed one only what went wrong;
+* a job that fails on bad input (a :class:`~sessions.errors.DatasetError`: a damaged frame, a
+  malformed file) ends the run with that one line (raised, so the CLI exits non-zero with it): every
+  other job on that input would fail the same way, and the input must be fixed first;
 * a job whose worker died (killed, out of memory, machine lost) is submitted once more; a second
-  loss, or a job that raises, is reported as a :class:`Failure` with a one-line reason, and the other
+  loss, or a job that raises anything else, is reported as a :class:`Failure` with a one-line reason, and the other
   jobs go on — every finished record has already been handed to the caller (``stream``), which is
   how ``sweep`` and ``tune`` store each one as it arrives, so nothing finished is lost;
 * an unreachable scheduler is one clear line (:class:`EngineError`), never a traceback;
@@ -35,6 +40,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from app.jobs.work import Job, run_job
+from sessions.errors import DatasetError
 from sessions.records import RunRecord
 
 # A job is submitted at most this many times when its worker dies under it (the issue: retried once).
@@ -78,20 +84,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="where a local cluster serves the Dask dashboard (default: a free port)")
     g.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for the scheduler (and, on a cluster, for a first worker)")
+    g.add_argument("--verbose", action="store_true", default=None,
+                   help="say where the jobs run (with the dashboard link) and how long they took also when "
+                   "stderr is not a terminal (on a terminal it is always said)")
 
 
 class Engine:
     """A Dask client (and, without ``scheduler``, the local cluster it owns). Use as a context manager."""
 
     def __init__(self, *, workers: int | None = None, scheduler: str | None = None, dashboard: str = ":0",
-                 connect_timeout: float = 10.0, quiet: bool = False, label: str = "ctrack") -> None:
+                 connect_timeout: float = 10.0, verbose: bool | None = None, label: str = "ctrack") -> None:
+        """``verbose``: print the cluster and timing lines (None: only if stderr is a terminal). Warnings (a
+        retried job, a wait for workers) are printed either way."""
         if workers is not None and workers < 1:
             raise ValueError(f"--workers: expected >= 1, got {workers}")
         self.requested_workers = workers
         self.scheduler = scheduler
         self.dashboard = dashboard
         self.connect_timeout = connect_timeout
-        self.quiet = quiet
+        self.verbose = sys.stderr.isatty() if verbose is None else verbose
         self.label = label
         self.client: Any = None
         self.cluster: Any = None
@@ -101,7 +112,7 @@ class Engine:
     @classmethod
     def from_args(cls, args: argparse.Namespace, **kw: Any) -> Engine:
         return cls(workers=args.workers, scheduler=args.scheduler, dashboard=args.dashboard,
-                   connect_timeout=args.connect_timeout, **kw)
+                   connect_timeout=args.connect_timeout, verbose=getattr(args, "verbose", None), **kw)
 
     # ---- lifecycle -----------------------------------------------------------------------------
 
@@ -118,7 +129,7 @@ class Engine:
             try:
                 with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
                     self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                                dashboard_address=self.dashboard, silence_logs=logging.ERROR)
+                                                dashboard_address=self.dashboard, silence_logs=logging.CRITICAL)
             except (OSError, RuntimeError, TimeoutError) as err:
                 raise EngineError(f"cannot start a local Dask cluster of {n} workers ({_one_line(err)})") from None
             self.client = Client(self.cluster, set_as_default=False)
@@ -132,7 +143,7 @@ class Engine:
                                   "there?") from None
             n = self._wait_for_workers()
             where = f"the Dask cluster at {self.scheduler} ({n} worker{'s' if n != 1 else ''} now)"
-        self._say(f"{self.label}: running on {where}; dashboard {self.client.dashboard_link}")
+        self._say(f"{self.label}: running on {where}; dashboard {self.client.dashboard_link}", chatter=True)
         return self
 
     def _wait_for_workers(self) -> int:
@@ -170,8 +181,9 @@ class Engine:
     def n_workers(self) -> int:
         return max(1, len(self.client.scheduler_info().get("workers", {})))
 
-    def _say(self, text: str) -> None:
-        if not self.quiet:
+    def _say(self, text: str, *, chatter: bool = False) -> None:
+        """Print a line on stderr; ``chatter`` (where and how long) only when verbose."""
+        if self.verbose or not chatter:
             print(text, file=sys.stderr, flush=True)
 
     # ---- jobs ----------------------------------------------------------------------------------
@@ -199,7 +211,7 @@ class Engine:
         client calls makes distributed print a traceback of its own) and raised between jobs."""
         for job in jobs:
             self.submit(job, tag)
-        bar = _Bar(total=self.outstanding, desc=desc)
+        bar = _Bar(total=self.outstanding, desc=desc, shown=self.verbose and sys.stderr.isatty())
         t0, work_s = time.perf_counter(), 0.0
         ready: collections.deque[Any] = collections.deque()
         try:
@@ -221,7 +233,8 @@ class Engine:
                     yield done
             if bar.finished:
                 self._say(f"{self.label}: {bar.finished} jobs finished in {time.perf_counter() - t0:.2f} s on "
-                          f"{self.n_workers} worker{'s' if self.n_workers != 1 else ''} ({work_s:.2f} s of job time)")
+                          f"{self.n_workers} worker{'s' if self.n_workers != 1 else ''} ({work_s:.2f} s of job time)",
+                          chatter=True)
         except KeyboardInterrupt:
             with _ctrl_c_deferred():  # a second Ctrl+C while cancelling must not land inside Dask either
                 self.client.cancel(list(self._futures), force=True)
@@ -252,6 +265,8 @@ class Engine:
                 self.submit(job, tag, attempt=attempt + 1)
                 return None
             return Done(job, tag, None, Failure(job, f"its worker died {attempt} times (last: {_one_line(err)})"))
+        if isinstance(err, DatasetError):
+            raise err  # bad input: the one line that names file and frame ends the run (see the module's doc)
         return Done(job, tag, None, Failure(job, _one_line(err)))
 
 
@@ -281,10 +296,10 @@ def _ctrl_c_deferred() -> Iterator[Callable[[], bool]]:
 class _Bar:
     """tqdm over finished jobs on an interactive terminal; nothing in pipes and CI logs."""
 
-    def __init__(self, total: int, desc: str) -> None:
+    def __init__(self, total: int, desc: str, shown: bool) -> None:
         self.finished = 0
         self._tqdm = None
-        if sys.stderr.isatty():
+        if shown:
             from tqdm import tqdm
 
             self._tqdm = tqdm(total=total, desc=desc, file=sys.stderr, leave=False, unit="job")
