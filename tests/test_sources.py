@@ -180,12 +180,19 @@ def test_capture_limits_and_errors() -> None:
 
 
 def test_capture_stops_after_max_seconds_of_camera_time(tmp_path: Path) -> None:
-    seq = open_sequence(tiny_sequence(tmp_path, n=24))
+    seq = open_sequence(tiny_sequence(tmp_path, n=48))
     cap = Capture(ReplaySource(seq, fps=20.0), max_seconds=0.3)
+    sub = cap.subscribe(maxsize=64)
     cap.start()
-    assert cap.join(10)
-    # A paced replay delivers frame k no earlier than k/20 s after frame 0, so the capture ends by frame 6.
-    assert 1 <= cap.stats.frames and cap.stats.frames + cap.stats.source_gaps <= 7
+    assert cap.join(60)
+    stamps = []
+    while (frame := sub.get(timeout_s=0)) is not None:
+        stamps.append(frame.timestamp_s)
+    # Frame k is at k/20 s of camera time: the capture ends at the first frame 0.3 s or more after the first
+    # (frame 6, or a later one if a loaded host came late and the replay skipped frames, as a camera does).
+    assert len(stamps) == cap.stats.frames >= 2 and stamps[0] == 0.0
+    assert all(t < 0.3 for t in stamps[:-1]) and stamps[-1] >= 0.3
+    assert cap.stats.frames + cap.stats.source_gaps < 48  # stopped by the limit, not by the end of the replay
 
 
 # ------------------------------------------------------------------ recording

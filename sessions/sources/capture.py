@@ -94,7 +94,7 @@ class Capture:
 
     Args:
         max_frames: stop after this many frames from the source.
-        max_seconds: stop once this long has passed since the first frame.
+        max_seconds: stop at the first frame this long after the first one, in camera time (``timestamp_s``).
         read_timeout_s: how long a device may go without a frame before it counts as unplugged.
     """
 
@@ -132,6 +132,7 @@ class Capture:
 
     def _run(self) -> None:
         last_id: int | None = None
+        first_s: float | None = None
         try:
             while not self._stop.is_set():
                 frame = self.source.read(self.read_timeout_s)
@@ -149,7 +150,11 @@ class Capture:
                     sub.offer(frame)
                 if self.max_frames is not None and st.frames >= self.max_frames:
                     break
-                if self.max_seconds is not None and frame.received_s - st.started_s >= self.max_seconds:
+                if first_s is None:
+                    first_s = frame.timestamp_s
+                # Camera time, not host time: a recording of S seconds holds S seconds of the scene, however
+                # late a loaded host got (or decoded) its frames.
+                if self.max_seconds is not None and frame.timestamp_s - first_s >= self.max_seconds:
                     break
         except SourceError as err:
             self.stats.error = str(err)
