@@ -67,19 +67,50 @@ def _long_jobs(tmp_path: Path, n_jobs: int) -> list[Job]:
     return [Job(SequenceRef("long", str(seq)), "ct", params, seed) for seed in range(n_jobs)]
 
 
-def _kill_worker_running_a_job(eng: Engine, times: int, killed: list[int]) -> None:
-    """Kill (SIGKILL) the worker process that is running a job, ``times`` times, waiting for each job to start."""
-    deadline = time.monotonic() + 240
-    while len(killed) < times and time.monotonic() < deadline:
-        busy = [addr for addr, keys in eng.client.processing().items() if keys]
-        if busy:
-            pids = eng.client.run(os.getpid, workers=busy[:1])
-            time.sleep(0.5)  # let it get into the job
-            for pid in pids.values():
+class _Killer(threading.Thread):
+    """Kills (SIGKILL) the worker process running a job, ``times`` times: each time it waits for a job on a
+    live worker, then for the scheduler to have seen that worker go. No fixed sleeps: on a loaded machine
+    the scheduler may notice a death seconds later, and a dead worker must not be picked twice."""
+
+    def __init__(self, eng: Engine, times: int) -> None:
+        super().__init__(daemon=True)
+        self.eng, self.times = eng, times
+        self.killed: list[int] = []
+        self.error: BaseException | None = None
+        self.stopped = threading.Event()
+
+    def run(self) -> None:
+        try:
+            deadline = time.monotonic() + 900
+            while len(self.killed) < self.times and not self.stopped.is_set():
+                assert time.monotonic() < deadline, f"no job to kill within 900 s (killed {self.killed})"
+                alive = self._workers()
+                busy = [addr for addr, keys in self.eng.client.processing().items() if keys and addr in alive]
+                if not busy:
+                    time.sleep(0.1)
+                    continue
+                try:
+                    pid = self.eng.client.run(os.getpid, workers=busy[:1])[busy[0]]
+                except Exception:  # noqa: BLE001 - it went between the two calls (its job finished?): look again
+                    continue
                 os.kill(pid, signal.SIGKILL)
-                killed.append(pid)
-            time.sleep(3)  # the scheduler notices; the nanny restarts the worker
-        time.sleep(0.2)
+                self.killed.append(pid)
+                while busy[0] in self._workers():
+                    assert time.monotonic() < deadline, f"the scheduler still lists {busy[0]}, killed 900 s ago"
+                    time.sleep(0.1)
+        except BaseException as err:  # noqa: BLE001 - re-raised by finish() on the test's thread
+            self.error = err
+
+    def _workers(self) -> set[str]:
+        return set(self.eng.client.scheduler_info().get("workers", {}))
+
+    def finish(self) -> list[int]:
+        """Called once the jobs are done: stop looking, re-raise what went wrong; the pids killed."""
+        self.stopped.set()
+        self.join(60)
+        if self.error is not None:
+            raise self.error
+        return self.killed
 
 
 def test_a_job_whose_worker_dies_is_retried_once_and_reported_after_a_second_death(tmp_path, capsys):
@@ -88,26 +119,22 @@ def test_a_job_whose_worker_dies_is_retried_once_and_reported_after_a_second_dea
     with dask_cluster(tmp_path / "cluster", n_workers=2, env=env) as address:
         jobs = _long_jobs(tmp_path, 2)
         with Engine(scheduler=address, connect_timeout=60) as eng:
-            killed: list[int] = []
             for j in jobs:
                 eng.submit(j)
-            killer = threading.Thread(target=_kill_worker_running_a_job, args=(eng, 1, killed), daemon=True)
+            killer = _Killer(eng, 1)
             killer.start()
             done = list(eng.stream())
-            killer.join()
-        assert len(killed) == 1
+            assert len(killer.finish()) == 1
         assert sorted(d.job.seed for d in done) == [0, 1]
         assert all(d.record is not None for d in done), [d.failure for d in done]
         assert "a worker died running ct on long seed" in capsys.readouterr().err
 
         with Engine(scheduler=address, connect_timeout=60) as eng:
-            killed = []
             eng.submit(jobs[0])
-            killer = threading.Thread(target=_kill_worker_running_a_job, args=(eng, 2, killed), daemon=True)
+            killer = _Killer(eng, 2)
             killer.start()
             done = list(eng.stream())
-            killer.join()
-        assert len(killed) == 2
+            assert len(killer.finish()) == 2
         assert len(done) == 1 and done[0].record is None
         assert "its worker died 2 times" in done[0].failure.reason
 
