@@ -3,7 +3,12 @@ tracker, with an fps row. Randomised trackers are reported as mean ± sd over ``
 
 The (sequence, tracker, seed) runs are Dask jobs (:mod:`app.jobs.engine`: ``--workers N`` local
 processes or ``--scheduler`` a cluster). ``--json`` keeps its per-(sequence, tracker) keys and adds
-each run as a record of :mod:`sessions.records` under ``"records"``."""
+each run as a record of :mod:`sessions.records` under ``"records"``.
+
+Scenes of the randomised family (``--scenarios random:1000-1049``, ``random:test``) are also broken down by
+factor (:data:`sessions.synthetic.random_scene.FACTORS`: occlusion count, exit, depth model, speed band,
+distractor, size band, ...): per factor value, each tracker's SR averaged over the scenes with that value, so
+a weakness shows as a row. ``--json`` adds each such cell's ``"factors"`` and a last line, the breakdown."""
 
 from __future__ import annotations
 
@@ -19,6 +24,7 @@ from app.jobs import engine, inputs
 from app.jobs.work import Job, SequenceRef
 from app.running import load_params
 from sessions.evaluate import SeedSummary
+from sessions.frames import Sequence
 from sessions.jsonable import to_jsonable
 from sessions.records import RunRecord
 from tracker import registry
@@ -27,6 +33,8 @@ from tracker.params import to_dict
 # What a --json line is: one (sequence, tracker) cell, its runs as sessions.records under "records".
 TABLE_FORMAT = "ctrack.table"
 TABLE_VERSION = 1
+# The last --json line when random scenes were run: SR per factor value and tracker.
+BREAKDOWN_FORMAT = "ctrack.table.breakdown"
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -35,7 +43,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("sequences", nargs="*", metavar="SEQ_DIR",
                    help="dataset folders, synth:NAME[:SEED], and/or store sessions (session:NAME)")
     p.add_argument("--trackers", required=True, help="comma-separated tracker names")
-    p.add_argument("--scenarios", default=None, help="synthetic scenarios to add: comma list or 'all'")
+    p.add_argument("--scenarios", default=None,
+                   help="synthetic scenarios to add: comma list or 'all' (the five fixed ones); scene family seeds "
+                   "as random:7, random:1000-1049 (inclusive), random:train or random:test")
     p.add_argument("--seeds", type=int, default=1, help="seeds per randomised tracker (mean ± sd)")
     p.add_argument("--seed-base", type=int, default=0, help="first seed; seeds are base..base+K-1")
     p.add_argument("--params", action="append", default=[], metavar="TRACKER=PARAMS.json",
@@ -70,14 +80,17 @@ class Cell:
     fps: list[float] = field(default_factory=list)
     frames: int = 0
     records: list[RunRecord] = field(default_factory=list)
+    factors: dict[str, str] | None = None  # a random scene's factor bands
 
     def as_json(self) -> dict:
         def stats(values: list[float]) -> dict:
             s = SeedSummary.of(values)
             return {"mean": s.mean, "sd": s.sd, "min": s.lo, "max": s.hi, "runs": values}
 
+        extra = {} if self.factors is None else {"factors": self.factors}
         return to_jsonable(
             {
+                **extra,
                 "sequence": self.sequence,
                 "tracker": self.tracker,
                 "seeds": self.seeds,
@@ -107,10 +120,7 @@ def _parse_assignments(items: list[str], what: str) -> dict[str, str]:
 def _sequence_specs(args: argparse.Namespace) -> list[str]:
     specs = list(args.sequences)
     if args.scenarios:
-        from sessions.synthetic import SCENARIOS
-
-        names = list(SCENARIOS) if args.scenarios == "all" else args.scenarios.split(",")
-        specs += [f"synth:{n}" for n in names]
+        specs += inputs.scenario_specs(args.scenarios)
     if not specs:
         raise ValueError("no sequences: give SEQ_DIR arguments and/or --scenarios")
     return specs
@@ -162,7 +172,15 @@ def run(args: argparse.Namespace) -> int:
     presets = _parse_assignments(args.preset, "preset")
     params = {name: to_dict(load_params(name, Path(params_files[name]) if name in params_files else None,
                                         presets.get(name, "default"))) for name in trackers}
-    refs = inputs.resolve(_sequence_specs(args), home=args.home, frames=args.frames)
+    from sessions.synthetic.random_scene import RandomSequence
+
+    factors: dict[str, dict[str, str]] = {}
+
+    def keep_factors(ref: SequenceRef, seq: Sequence) -> None:
+        if isinstance(seq, RandomSequence):
+            factors[ref.name] = seq.factors
+
+    refs = inputs.resolve(_sequence_specs(args), home=args.home, frames=args.frames, on_open=keep_factors)
     jobs = table_jobs(refs, trackers, seeds, params)
     records: list[RunRecord] = []
     failures: list[str] = []
@@ -173,11 +191,19 @@ def run(args: argparse.Namespace) -> int:
             else:
                 failures.append(done.failure.describe())
     cells = cells_of(records, refs, trackers)
+    for c in cells:
+        c.factors = factors.get(c.sequence)
+    rows = breakdown(cells, trackers)
     if args.json:
         for c in cells:
             print(json.dumps(c.as_json()))
+        if rows:
+            print(json.dumps(to_jsonable({"format": BREAKDOWN_FORMAT, "version": TABLE_VERSION, "rows": rows})))
     elif cells:
         print(render_table(cells, trackers, markdown=args.markdown, seeds=len(seeds)))
+        if rows:
+            print()
+            print(render_breakdown(rows, trackers, markdown=args.markdown))
     if args.plots is not None and records:
         from app.report.plots import write_plots  # matplotlib: only when plots are asked for
         from app.report.records import records_from_run_records
@@ -219,10 +245,52 @@ def render_table(cells: list[Cell], trackers: list[str], *, markdown: bool, seed
     rows += [mean_row, fps_row]
     spread = f"mean ± sd over {seeds} seeds" if seeds > 1 else "one seed"
     note = f"SR/CLE of randomised trackers: {spread}; fps: tracker only, decoding excluded."
+    return _layout(header, rows, note, markdown=markdown, left=1)
+
+
+def _layout(header: list[str], rows: list[list[str]], note: str, *, markdown: bool, left: int) -> str:
+    """A Markdown table, or plain columns (the first ``left`` left-aligned, the others right-aligned), then a note."""
     if markdown:
         lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         lines += ["| " + " | ".join(r) + " |" for r in rows]
         return "\n".join(lines) + f"\n\n{note}"
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
-    fmt = lambda r: "  ".join(v.ljust(w) if i == 0 else v.rjust(w) for i, (v, w) in enumerate(zip(r, widths)))  # noqa: E731
+    fmt = lambda r: "  ".join(v.ljust(w) if i < left else v.rjust(w) for i, (v, w) in enumerate(zip(r, widths)))  # noqa: E731
     return "\n".join([fmt(header), fmt(["-" * w for w in widths])] + [fmt(r) for r in rows] + [note])
+
+
+def breakdown(cells: list[Cell], trackers: list[str]) -> list[dict]:
+    """Per factor value of the random scenes among ``cells``: how many scenes have it and each tracker's SR
+    (each scene's mean over seeds, then the mean over those scenes), factors and values in declared order; the
+    first row is every random scene. Empty when no cell is a random scene."""
+    from sessions.synthetic.random_scene import FACTORS
+
+    scene_sr: dict[str, dict[str, float]] = {}
+    scene_factors: dict[str, dict[str, str]] = {}
+    for c in cells:
+        if c.factors is not None:
+            scene_factors[c.sequence] = c.factors
+            scene_sr.setdefault(c.sequence, {})[c.tracker] = statistics.fmean(c.sr)
+    if not scene_factors:
+        return []
+
+    def row(factor: str, value: str, scenes: list[str]) -> dict:
+        sr = {t: statistics.fmean(scene_sr[s][t] for s in scenes) if all(t in scene_sr[s] for s in scenes) else None
+              for t in trackers}
+        return {"factor": factor, "value": value, "scenes": len(scenes), "sr": sr}
+
+    rows = [row("all", "", list(scene_factors))]
+    for f in FACTORS:
+        for band in f.bands:
+            scenes = [s for s, fac in scene_factors.items() if fac[f.name] == band]
+            if scenes:
+                rows.append(row(f.name, band, scenes))
+    return rows
+
+
+def render_breakdown(rows: list[dict], trackers: list[str], *, markdown: bool) -> str:
+    header = ["factor", "value", "scenes"] + [f"{t} SR %" for t in trackers]
+    body = [[r["factor"], r["value"], str(r["scenes"])]
+            + ["" if r["sr"][t] is None else f"{r['sr'][t]:.1f}" for t in trackers] for r in rows]
+    note = "SR per factor value: each scene's mean over seeds, averaged over the scenes with that value."
+    return _layout(header, body, note, markdown=markdown, left=2)

@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import re
+from collections.abc import Callable
 from pathlib import Path
 
 from app.jobs.work import SESSION_PREFIX, SequenceRef
 from app.running import SYNTH_PREFIX, open_sequence_arg
-from sessions.frames import GTState
+from sessions.frames import GTState, Sequence
 from sessions.errors import StoreError
 from sessions.store import DB_NAME, Store, default_home, gt_of
 from tracker.registry import TrackerSpec
@@ -25,10 +27,48 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", type=int, default=None, help="frame count for synth: scenarios")
 
 
+_SEED_SPAN = re.compile(r"^(\d+)(?:-(\d+))?$")
+
+
+def scenario_specs(text: str) -> list[str]:
+    """``--scenarios`` as ``synth:`` arguments: a comma list of fixed scenarios (``all``: the five), and scene
+    families with seeds — ``random:7``, ``random:1000-1049`` (inclusive), ``random:train``, ``random:test``
+    (the fixed split, :mod:`sessions.synthetic.random_scene`)."""
+    from sessions.synthetic import FAMILIES, SCENARIOS
+    from sessions.synthetic.random_scene import NAME, TEST_SEEDS, TRAIN_SEEDS
+
+    out: list[str] = []
+    for item in (t.strip() for t in text.split(",")):
+        if not item:
+            continue
+        if item == "all":
+            out += [f"{SYNTH_PREFIX}{n}" for n in SCENARIOS]
+            continue
+        name, sep, seeds = item.partition(":")
+        if name not in SCENARIOS and name not in FAMILIES:
+            raise ValueError(f"--scenarios: unknown scenario {name!r} in {item!r}; known: "
+                             f"{', '.join([*SCENARIOS, *FAMILIES])}")
+        if not sep:
+            out.append(f"{SYNTH_PREFIX}{name}")
+            continue
+        split = {"train": TRAIN_SEEDS, "test": TEST_SEEDS}.get(seeds) if name == NAME else None
+        m = _SEED_SPAN.match(seeds)
+        if split is None and m is None:
+            raise ValueError(f"--scenarios: bad seeds in {item!r}: expected SEED, FIRST-LAST"
+                             + (" or train/test" if name == NAME else ""))
+        span = split if split is not None else range(int(m[1]), int(m[2] or m[1]) + 1)  # type: ignore[index]
+        if len(span) == 0:
+            raise ValueError(f"--scenarios: empty seed range in {item!r}")
+        out += [f"{SYNTH_PREFIX}{name}:{seed}" for seed in span]
+    return out
+
+
 def resolve(specs: list[str], *, home: Path | None, frames: int | None = None,
-            store: Store | None = None) -> list[SequenceRef]:
+            store: Store | None = None, on_open: Callable[[SequenceRef, Sequence], None] | None = None
+            ) -> list[SequenceRef]:
     """Each argument as a reference a worker can open; errors name the argument. Opens each sequence
-    once here (cheap: no image is decoded) so a bad one fails before any job starts."""
+    once here (cheap: no image is decoded) so a bad one fails before any job starts; ``on_open`` sees each
+    folder or synthetic sequence so opened (e.g. to read a random scene's factors)."""
     refs: list[SequenceRef] = []
     own_store = None
     try:
@@ -37,6 +77,8 @@ def resolve(specs: list[str], *, home: Path | None, frames: int | None = None,
                 seq = open_sequence_arg(spec, frames=frames)
                 seq.first_box()  # a sequence without any GT box cannot be scored
                 refs.append(SequenceRef(seq.name, spec, frames=frames if spec.startswith(SYNTH_PREFIX) else None))
+                if on_open is not None:
+                    on_open(refs[-1], seq)
                 continue
             name = spec.removeprefix(SESSION_PREFIX)
             if store is None:

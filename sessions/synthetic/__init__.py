@@ -83,9 +83,11 @@ from sessions.synthetic.sequence import (
     make_scenario,
     write_scenario,
 )
+from sessions.synthetic import random_scene  # noqa: E402,F401  registers the ``random`` scene family
+from sessions.synthetic.scenarios import FAMILIES
 
 __all__ = [
-    "FrameFlags", "KinectParams", "LABEL_BACKGROUND", "LABEL_FIRST_OCCLUDER", "LABEL_HOLDER", "LABEL_TARGET", "MIN_FRAMES",
+    "FAMILIES", "FrameFlags", "KinectParams", "LABEL_BACKGROUND", "LABEL_FIRST_OCCLUDER", "LABEL_HOLDER", "LABEL_TARGET", "MIN_FRAMES",
     "OUT_OF_VIEW_FRACTION", "RenderedFrame", "SCENARIOS", "ScenarioSpec", "SyntheticSequence", "make_scenario",
     "write_scenario",
 ]

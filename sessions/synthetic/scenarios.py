@@ -66,6 +66,8 @@ class Scene:
     occluders: tuple[PlaneTrack, ...]
     gain: FloatArray  # (n,) global colour gain (lighting)
     events: dict[str, tuple[int, int]]  # scripted stretches, "occlusion 1" → (first, last) frame
+    # What a scene family's seed drew (``random``: a RandomDraw); None for the five fixed scenarios.
+    draw: object = None
 
 
 @dataclass
@@ -417,6 +419,24 @@ SCENARIOS: dict[str, ScenarioSpec] = {
     "approach": ScenarioSpec("approach", "the target moves towards the camera (scale change)", 300,
                              "depth falls from ~3.4 m to ~1.0 m: the box grows ~3.3×, depth noise shrinks ~11×"),
 }
+
+#: Scene families: one name whose seed draws a whole scene (``random``, :mod:`sessions.synthetic.random_scene`,
+#: which registers itself here, in RECIPES and in SEQUENCE_TYPES). Kept apart from SCENARIOS, the five fixed
+#: scenarios that ``--scenarios all`` and the per-scenario tests run over.
+FAMILIES: dict[str, ScenarioSpec] = {}
+
+#: Scenarios whose sequence needs more than :class:`~sessions.synthetic.sequence.SyntheticSequence` (a moving
+#: camera, another depth sensor): name → the subclass :func:`~sessions.synthetic.sequence.make_scenario` builds.
+SEQUENCE_TYPES: dict[str, type] = {}
+
+
+def scenario_spec(name: str) -> ScenarioSpec:
+    """The spec of a fixed scenario or a scene family; the error lists both."""
+    spec = SCENARIOS.get(name) or FAMILIES.get(name)
+    if spec is None:
+        raise ValueError(f"unknown scenario {name!r}; known: {', '.join([*SCENARIOS, *FAMILIES])}")
+    return spec
+
 
 RECIPES: dict[str, Callable[[SceneContext], Scene]] = {
     "note": _note, "book": _book, "glove1": _glove1, "glove2": _glove2, "approach": _approach,

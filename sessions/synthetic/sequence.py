@@ -36,7 +36,15 @@ from sessions.synthetic.kinect import (
     motion_kernel,
     noise_bank,
 )
-from sessions.synthetic.scenarios import LABEL_TARGET, RECIPES, SCENARIOS, PlaneTrack, Scene, SceneContext
+from sessions.synthetic.scenarios import (
+    LABEL_TARGET,
+    RECIPES,
+    SEQUENCE_TYPES,
+    PlaneTrack,
+    Scene,
+    SceneContext,
+    scenario_spec,
+)
 from sessions.synthetic.textures import TextureSource, default_texture_dir
 from tracker.params import to_dict
 
@@ -89,11 +97,9 @@ class SyntheticSequence(Sequence):
 
     def __init__(self, scenario: str, seed: int = 0, frames: int | None = None, *,
                  kinect: KinectParams | None = None, texture_dir: Path | None = None) -> None:
-        if scenario not in SCENARIOS:
-            raise ValueError(f"unknown scenario {scenario!r}; known: {', '.join(SCENARIOS)}")
+        spec = scenario_spec(scenario)
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ValueError(f"seed: expected a non-negative integer, got {seed!r}")
-        spec = SCENARIOS[scenario]
         n = spec.default_frames if frames is None else frames
         if isinstance(n, bool) or not isinstance(n, int) or n < MIN_FRAMES:
             raise ValueError(f"frames: expected an integer >= {MIN_FRAMES} for scenario {scenario!r}, got {n!r}")
@@ -265,11 +271,11 @@ class SyntheticSequence(Sequence):
             self._cache = (index, out)
         return out
 
-    def _render_background(self) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float32]]:
-        """Colour and inverse depth of the background plane, which covers every pixel. The camera and the
-        background are static, so this is drawn once per sequence and copied into each frame."""
+    def _render_background(self, index: int = 0) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float32]]:
+        """Colour and inverse depth of the background plane in frame ``index``; it covers every pixel. With a
+        static camera it is the same in every frame, so it is drawn once per sequence and copied into each."""
         bg = self.scene.background
-        bg_view = bg.view(self.cam, 0)
+        bg_view = bg.view(self.cam, index)
         tex = bg.texture.level_for(max(WIDTH, HEIGHT))
         h_bg = index_homography(texture_homography(bg_view, (tex.shape[1], tex.shape[0])))
         colour = cv2.warpPerspective(tex, h_bg, (WIDTH, HEIGHT), flags=cv2.INTER_LINEAR,
@@ -339,7 +345,7 @@ class SyntheticSequence(Sequence):
 
 def make_scenario(name: str, seed: int = 0, frames: int | None = None, *, kinect: KinectParams | None = None,
                   texture_dir: Path | None = None) -> SyntheticSequence:
-    """A synthetic Kinect scenario (one of :data:`SCENARIOS`), rendered lazily in memory.
+    """A synthetic Kinect scenario (one of :data:`SCENARIOS`, or a scene family's seed), rendered lazily in memory.
 
     Args:
         seed: non-negative; different seeds give different paths, textures and event timings.
@@ -347,7 +353,7 @@ def make_scenario(name: str, seed: int = 0, frames: int | None = None, *, kinect
         kinect: the sensor model (default: Kinect v1).
         texture_dir: folder of OTB sequences to cut textures from (default: :func:`default_texture_dir`).
     """
-    return SyntheticSequence(name, seed, frames, kinect=kinect, texture_dir=texture_dir)
+    return SEQUENCE_TYPES.get(name, SyntheticSequence)(name, seed, frames, kinect=kinect, texture_dir=texture_dir)
 
 
 def write_scenario(name: str, out_dir: Path | str, seed: int = 0, frames: int | None = None, *,
