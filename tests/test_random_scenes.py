@@ -19,6 +19,7 @@ import pytest
 from app.cli import main
 from app.jobs.inputs import scenario_specs
 from sessions.frames import GTState
+from sessions.records import read_records
 from sessions.synthetic import FAMILIES, SCENARIOS, make_scenario
 from sessions.synthetic.random_scene import (
     FACTORS,
@@ -355,10 +356,13 @@ def test_scenario_specs_errors(text: str, message: str) -> None:
         scenario_specs(text)
 
 
-def test_table_breaks_sr_down_by_factor(capsys: pytest.CaptureFixture[str]) -> None:
+def test_table_breaks_sr_down_by_factor(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     assert main(["table", "--trackers", "static", "--scenarios", "random:0-2,note", "--frames", "30", "--json",
                  "--workers", "1"]) == 0
-    lines = [json.loads(ln) for ln in capsys.readouterr().out.splitlines()]
+    text = capsys.readouterr().out
+    (tmp_path / "t.jsonl").write_text(text)
+    assert len(read_records(tmp_path / "t.jsonl")) == 4  # the breakdown line holds no run (ctrack report reads these)
+    lines = [json.loads(ln) for ln in text.splitlines()]
     cells, tail = lines[:-1], lines[-1]
     assert [c["sequence"] for c in cells] == ["random_s0", "random_s1", "random_s2", "note_s0"]
     assert "factors" not in cells[3]

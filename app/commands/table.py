@@ -198,7 +198,9 @@ def run(args: argparse.Namespace) -> int:
         for c in cells:
             print(json.dumps(c.as_json()))
         if rows:
-            print(json.dumps(to_jsonable({"format": BREAKDOWN_FORMAT, "version": TABLE_VERSION, "rows": rows})))
+            # "records": [] — a reader of table --json files (sessions.records.read_records) finds none here.
+            print(json.dumps(to_jsonable({"format": BREAKDOWN_FORMAT, "version": TABLE_VERSION, "rows": rows,
+                                          "records": []})))
     elif cells:
         print(render_table(cells, trackers, markdown=args.markdown, seeds=len(seeds)))
         if rows:
