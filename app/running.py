@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import sys
+import threading
 from collections import abc
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -118,6 +120,9 @@ class FrameCache:
     ``ctrack serve`` keeps one per session (``AppContext.decoded``): the tuning runs load it, and the
     web tool's display cache takes the frames it already holds (:meth:`decoded`) instead of
     decoding them again.
+
+    :meth:`stream` lets the first run start before the frames are all decoded: a thread decodes
+    ahead of it (OpenCV's decoders release the GIL, so on two cores decoding and tracking overlap).
     """
 
     def __init__(self, seq: Sequence, start: int = 0, stop: int | None = None,
@@ -132,6 +137,10 @@ class FrameCache:
         self.max_bytes = max_bytes
         self._frames: DecodedFrames | None = None
         self._kept: list[Frame] = []  # filled as load() decodes, so decoded() sees frames before it ends
+        self._load_lock = threading.Lock()  # one decoding pass at a time
+        self._more = threading.Condition()  # notified after each decoded frame and at the end
+        self._loader: threading.Thread | None = None
+        self._error: BaseException | None = None
 
     def decoded(self, index: int) -> Frame | None:
         """Sequence frame ``index`` if it is already held decoded (never decodes), else None."""
@@ -139,17 +148,30 @@ class FrameCache:
         kept = self._kept
         return kept[pos] if 0 <= pos < len(kept) else None
 
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the frames held decoded so far."""
+        return sum(c.nbytes + (d.nbytes if d is not None else 0) for c, d in list(self._kept))
+
     def load(self, progress: bool = False, should_stop: Callable[[], bool] | None = None) -> DecodedFrames:
         """The frames (decoded up to the budget on the first call). ``should_stop`` is asked between
         frames; when it says so, :class:`LoadCancelled` is raised and nothing is cached."""
         if self._frames is None:
-            indices = range(self.start, self.stop)
-            it: Any = indices
-            if progress:
-                it = _progress(indices, desc=f"decode {self.seq.name}")
-            kept: list[Frame] = []
-            self._kept = kept
-            used = 0
+            with self._load_lock:
+                if self._frames is None:
+                    self._decode_all(progress, should_stop)
+        assert self._frames is not None
+        return self._frames
+
+    def _decode_all(self, progress: bool, should_stop: Callable[[], bool] | None) -> None:
+        indices = range(self.start, self.stop)
+        it: Any = indices
+        if progress:
+            it = _progress(indices, desc=f"decode {self.seq.name}")
+        kept: list[Frame] = []
+        self._kept = kept
+        used = 0
+        try:
             for i in it:
                 if should_stop is not None and should_stop():
                     self._kept = []
@@ -162,12 +184,116 @@ class FrameCache:
                           file=sys.stderr)
                     break
                 kept.append(frame)
+                with self._more:
+                    self._more.notify_all()
             self._frames = DecodedFrames(self.seq, self.start, kept, range(self.stop - self.start))
-        return self._frames
+        finally:
+            with self._more:
+                self._more.notify_all()
+
+    def start_loading(self) -> None:
+        """Decode the frames on a background thread (once); :meth:`stream` and :meth:`load` wait for it."""
+        with self._more:
+            if self._frames is not None or self._loader is not None:
+                return
+            self._loader = threading.Thread(target=self._load_in_background, name=f"decode {self.seq.name}",
+                                            daemon=True)
+            self._loader.start()
+
+    def _load_in_background(self) -> None:
+        try:
+            self.load()
+        except BaseException as err:  # handed to the runs waiting in stream()
+            self._error = err
+            with self._more:
+                self._more.notify_all()
+
+    def stream(self, first: int = 0) -> Iterator[Frame]:
+        """Frames from position ``first`` on (0 = ``start``), in order, as soon as each is decoded.
+
+        When the cache is not loaded yet a thread decodes ahead (:meth:`start_loading`) and this
+        yields each frame as it arrives, so the caller's tracking overlaps the decoding; the frames are
+        kept for later runs as :meth:`load` keeps them. Past the budget they are decoded here, as
+        :class:`DecodedFrames` does."""
+        if self._frames is None:
+            self.start_loading()
+        pos = first
+        while self._frames is None:
+            with self._more:
+                while self._frames is None and self._error is None and pos >= len(self._kept):
+                    self._more.wait(0.5)
+            if self._error is not None:
+                raise self._error
+            if self._frames is None:
+                yield self._kept[pos]
+                pos += 1
+        yield from self._frames[pos:]
 
 
 class LoadCancelled(Exception):
     """:meth:`FrameCache.load` was told to stop (e.g. the server is shutting down)."""
+
+
+_END = object()
+
+
+class Prefetch:
+    """Frames ``start``..``stop`` of a sequence, decoded by one thread at most ``ahead`` frames ahead of
+    the caller and not kept: a whole run's decoding overlaps its tracking (OpenCV's decoders release the
+    GIL) in memory flat in the sequence length. One thread, because the readers decode one image at a
+    time anyway (they borrow the process's stderr around each decode, sessions.readers._common).
+
+    Iterate it once. A decoding error is raised in the caller at the frame it happened on; stopping
+    early (or :meth:`close`) ends the thread."""
+
+    def __init__(self, seq: Sequence, start: int = 0, stop: int | None = None, ahead: int = 8) -> None:
+        self.seq, self.start, self.stop = seq, start, len(seq) if stop is None else stop
+        self._queue: queue.Queue[Any] = queue.Queue(maxsize=max(1, ahead))
+        self._closed = threading.Event()
+        self._thread = threading.Thread(target=self._decode, name=f"prefetch {seq.name}", daemon=True)
+        self._thread.start()
+
+    def __len__(self) -> int:
+        return max(self.stop - self.start, 0)
+
+    def _put(self, item: Any) -> bool:
+        while not self._closed.is_set():
+            try:
+                self._queue.put(item, timeout=0.2)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _decode(self) -> None:
+        try:
+            for i in range(self.start, self.stop):
+                if self._closed.is_set() or not self._put((self.seq.load_colour(i), self.seq.load_depth(i))):
+                    return
+            self._put(_END)
+        except BaseException as err:  # raised in the caller, at this frame
+            self._put(_Failed(err))
+
+    def __iter__(self) -> Iterator[Frame]:
+        try:
+            while True:
+                item = self._queue.get()
+                if item is _END:
+                    return
+                if isinstance(item, _Failed):
+                    raise item.error
+                yield item
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Stop decoding (the thread ends within its next frame)."""
+        self._closed.set()
+
+
+@dataclass(frozen=True)
+class _Failed:
+    error: BaseException
 
 
 def _progress(iterable: Any, **kwargs: Any) -> Any:
@@ -204,7 +330,8 @@ def track(
 ) -> TrackOutcome:
     """Run ``tracker_name`` over ``seq`` from its first GT box (or ``init_box`` at ``start``, default 0).
 
-    ``frames`` may supply already-decoded frames (a :class:`FrameCache` covering ``start``..end).
+    ``frames`` may supply already-decoded frames (a :class:`FrameCache` covering ``start``..end);
+    without them the frames are decoded on a thread ahead of the tracker (:class:`Prefetch`).
     """
     if init_box is None:
         first, gt_box = seq.first_box()
@@ -216,11 +343,11 @@ def track(
     if isinstance(frames, FrameCache):
         if frames.start != start:
             raise ValueError(f"frame cache starts at {frames.start}, run starts at {start}")
-        source: Any = frames.load()
+        source: Any = frames.stream()  # a cache still decoding is tracked while it decodes
     elif frames is not None:
         source = frames
     else:
-        source = ((seq.load_colour(i), seq.load_depth(i)) for i in range(start, len(seq)))
+        source = Prefetch(seq, start, len(seq))  # decoded on a thread ahead of the tracker
     if progress:
         source = _progress(source, total=len(seq) - start, desc=f"{tracker_name} {seq.name}")
     records = list(run_sequence(tracker, source, init_box, start_index=start, stats=stats))

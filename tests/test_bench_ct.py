@@ -48,14 +48,15 @@ def test_bench_json_reports_ratios_to_mil_and_sweeps(capsys, monkeypatch):
     code = main(["bench", "--trackers", "ct,mil", "--runs", "1", "--frames", "4", "--sweep", "--json"])
     assert code == 0
     out = json.loads(capsys.readouterr().out)
-    assert measured == [("bench", len(out["rows"]))]
+    assert measured == [("bench rounds", 1)]  # progress moves between rounds, never inside a timed run
     assert out["image_wh"] == [640, 480] and out["frames"] == 4 and out["cv2_threads"] == 1
     rows = {(r["tracker"], r["setting"]): r for r in out["rows"]}
     mil = rows[("mil", "")]
     assert mil["ratio_to_mil"] == pytest.approx(1.0)
     ct = rows[("ct", "")]
     assert ct["ratio_to_mil"] == pytest.approx(ct["fps_excl"] / mil["fps_excl"])
-    assert ct["fps_incl"] > 0 and ct["cpu_fps_excl"] > 0 and len(ct["runs_fps_excl"]) == 1
+    assert ct["fps_incl"] > 0 and ct["fps_incl_serial"] > 0 and ct["cpu_fps_excl"] > 0 and len(ct["runs_fps_excl"]) == 1
+    assert ct["ratio_to_baseline"] is None and len(out["load_avg_before"]) == 3
     settings = {s for (t, s) in rows if t == "ct" and s}
     assert settings == {f"search_radius_px={r:g}" for r in SWEEP_RADII} | {f"n_features={m}" for m in SWEEP_FEATURES}
 
@@ -89,3 +90,40 @@ def test_bench_names_a_bad_params_file_or_a_tracker_it_does_not_run(tmp_path, ca
     assert "search_radius_px" in capsys.readouterr().err
     assert main(["bench", "--trackers", "ct", "--params", f"mil={bad}", "--runs", "1", "--frames", "3"]) == 2
     assert "'mil' is not in --trackers" in capsys.readouterr().err
+
+
+FAKE_BASELINE = """
+import json, sys
+paths = open(sys.argv[1]).read().split()
+box = [int(v) for v in sys.argv[2:6]]
+import cv2
+assert all(cv2.imread(p) is not None for p in paths) and len(box) == 4
+print("some log line")
+print(json.dumps({"frames": len(paths), "fps": 100.0 * len(paths), "cpu_seconds": 0.5, "box": box}))
+"""
+
+
+def test_bench_times_an_external_baseline_on_its_own_frames_in_the_same_rounds(tmp_path, capsys):
+    fake = tmp_path / "fake_ct.py"
+    fake.write_text(FAKE_BASELINE)
+    import sys
+
+    code = main(["bench", "--trackers", "ct", "--runs", "2", "--frames", "3", "--json",
+                 "--baseline-cmd", f"{sys.executable} {fake} {{list}} {{box}}", "--baseline-name", "fake"])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    base, ct = out["rows"]
+    assert base["tracker"] == "fake" and base["fps_excl"] == 300.0 and base["cpu_fps_excl"] == 6.0
+    assert len(base["runs_fps_excl"]) == 2 and base["ratio_to_baseline"] == pytest.approx(1.0)
+    assert ct["ratio_to_baseline"] == pytest.approx(ct["fps_excl"] / 300.0)
+    main(["bench", "--trackers", "ct", "--runs", "1", "--frames", "3",
+          "--baseline-cmd", f"{sys.executable} {fake} {{list}} {{box}}"])
+    assert "ct-cpp" in capsys.readouterr().out
+
+
+def test_bench_says_what_is_wrong_with_a_baseline_command(tmp_path, capsys):
+    args = ["bench", "--trackers", "ct", "--runs", "1", "--frames", "3", "--baseline-cmd"]
+    assert main([*args, "/no/such/ct {list}"]) == 2
+    assert "program not found: /no/such/ct" in capsys.readouterr().err
+    assert main([*args, "echo {list}"]) == 2
+    assert "expected a JSON line with 'fps'" in capsys.readouterr().err

@@ -55,3 +55,80 @@ def test_the_default_budget_comes_from_the_environment_with_a_clear_error(seq, m
     monkeypatch.setenv("CTRACK_FRAME_CACHE_MB", "lots")
     with pytest.raises(ValueError, match="CTRACK_FRAME_CACHE_MB.*'lots'"):
         FrameCache(seq)
+
+
+class _Slow:
+    """A sequence whose frame ``fail_at`` cannot be decoded, and whose decodes can be held back."""
+
+    def __init__(self, seq, fail_at=None):
+        import threading
+
+        self.inner, self.fail_at, self.gate = seq, fail_at, threading.Semaphore(0)
+        self.name = seq.name
+
+    def __len__(self):
+        return len(self.inner)
+
+    def load_colour(self, i):
+        self.gate.acquire(timeout=30)
+        if i == self.fail_at:
+            raise ValueError(f"frame {i}: cannot decode")
+        return self.inner.load_colour(i)
+
+    def load_depth(self, i):
+        return self.inner.load_depth(i)
+
+
+def test_a_run_streams_a_cache_while_a_thread_decodes_it_and_keeps_the_frames(seq):
+    from app.running import FrameCache
+
+    slow = _Slow(seq)
+    cache = FrameCache(slow, max_bytes=None)
+    it = cache.stream()
+    for _ in range(3):
+        slow.gate.release()
+    got = [next(it) for _ in range(3)]  # the first frames arrive before the rest are decoded
+    assert cache._frames is None and len(cache._kept) == 3
+    for _ in range(len(seq)):
+        slow.gate.release()
+    rest = list(it)
+    assert len(got) + len(rest) == len(seq)
+    np.testing.assert_array_equal(rest[-1][0], seq.load_colour(len(seq) - 1))
+    assert cache.load().kept[0] is got[0]  # kept for the next run, not decoded again
+    assert [f[0] is k[0] for f, k in zip(list(cache.stream(5)), cache.load().kept[5:], strict=True)] == [True] * 25
+
+
+def test_a_decoding_error_on_the_cache_thread_is_raised_in_the_run(seq):
+    from app.running import FrameCache
+
+    slow = _Slow(seq, fail_at=4)
+    for _ in range(10):
+        slow.gate.release()
+    with pytest.raises(ValueError, match="frame 4: cannot decode"):
+        list(FrameCache(slow, max_bytes=None).stream())
+
+
+def test_prefetch_decodes_ahead_in_order_raises_at_the_bad_frame_and_stops_when_closed(seq):
+    from app.running import Prefetch
+
+    frames = list(Prefetch(seq, 3, 9))
+    assert len(frames) == 6
+    assert all(np.array_equal(c, seq.load_colour(3 + k)) for k, (c, _) in enumerate(frames))
+    slow = _Slow(seq, fail_at=2)
+    for _ in range(5):
+        slow.gate.release()
+    it = iter(Prefetch(slow, 0, 10))
+    next(it), next(it)
+    with pytest.raises(ValueError, match="frame 2"):
+        next(it)
+    open_ended = Prefetch(seq, 0, len(seq), ahead=2)
+    next(iter(open_ended))
+    open_ended.close()
+    open_ended._thread.join(timeout=30)
+    assert not open_ended._thread.is_alive()
+
+
+def test_a_run_without_frames_given_decodes_on_a_thread_and_equals_a_cached_run(seq):
+    threaded = track(seq, "rgbd", seed=2)
+    cached = track(seq, "rgbd", seed=2, frames=FrameCache(seq, max_bytes=None), start=0)
+    assert threaded.boxes == cached.boxes

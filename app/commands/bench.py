@@ -10,6 +10,17 @@ Without a sequence argument the speed probe is used: 640×480 frames with an 80�
 drifting 2 px/frame, rendered in memory (the issue's speed-target setting). OpenCV runs with
 ``--threads`` threads (default 1); pin the process to one core with ``--cpu`` or ``taskset -c 0``.
 Each decoding-excluded figure is also given by process CPU time, which a loaded machine disturbs less.
+
+Runs are interleaved: each of the ``--runs`` rounds runs every measurement once, so a change in the
+machine's load hits all of them alike; the load average before and after is in the result.
+Decoding included: frames decoded by a thread ahead of the tracker (``app.running.Prefetch``, what
+``ctrack track`` does) and, as ``fps_incl_serial``, decoded in line before each step (the old way).
+
+``--baseline-cmd "PROGRAM {list} {box}"`` adds an external tracker measured in the same rounds: the
+bench's frames are written once as lossless PNGs, ``{list}`` is a file naming them one per line and
+``{box}`` the initial box as four integers ``x y w h``; the program prints a JSON line with ``fps``
+(and, optionally, ``cpu_seconds`` and ``frames``). ``scripts/build_ct_cpp.sh`` builds the authors' C++
+CT with such a driver, and every row then has ``ratio_to_baseline``.
 """
 
 from __future__ import annotations
@@ -17,7 +28,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import statistics
+import subprocess
+import tempfile
 import time
 from dataclasses import asdict, dataclass
 from functools import cached_property
@@ -28,7 +42,7 @@ import cv2
 import numpy as np
 
 from app.commands.table import _parse_assignments
-from app.running import FrameCache, _progress, load_params, open_sequence_arg, track
+from app.running import FrameCache, Prefetch, _progress, load_params, open_sequence_arg, track
 from sessions.frames import GroundTruth, Sequence
 from tracker import registry
 from tracker.params import replace_path, to_dict
@@ -60,6 +74,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="a parameter file overriding the tracker's preset, as in ctrack table/track")
     p.add_argument("--threads", type=int, default=1, help="OpenCV threads (cv2.setNumThreads)")
     p.add_argument("--cpu", type=int, default=None, help="pin this process to one CPU (like taskset -c N)")
+    p.add_argument("--baseline-cmd", default=None, metavar="CMD",
+                   help="an external tracker timed in the same rounds: CMD with {list} (file of frame PNG paths) and "
+                   "{box} (x y w h); it prints a JSON line with fps (and cpu_seconds). See scripts/build_ct_cpp.sh")
+    p.add_argument("--baseline-name", default="ct-cpp", help="the baseline's row name (default ct-cpp)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.set_defaults(run=run)
 
@@ -110,33 +128,76 @@ class SpeedRow:
     cpu_fps_excl: float  # median over runs, decoding excluded, by process CPU time (load-independent)
     runs_fps_excl: tuple[float, ...]
     ratio_to_mil: float | None  # fps_excl / mil's fps_excl in this run
+    fps_incl_serial: float | None = None  # median over runs, decoded in line before each step (no decoder thread)
+    ratio_to_baseline: float | None = None  # fps_excl / the --baseline-cmd row's fps_excl in this run
 
 
-def _time_runs(seq: Sequence, cache: FrameCache, name: str, params: Any, runs: int) -> tuple[list[float], list[float]]:
-    """Decoding-excluded fps of ``runs`` identical runs (seed 0), after one untimed warm-up.
-
-    Returns (wall-clock fps of init/step, CPU-time fps of the whole run). On a shared machine the
-    CPU-time figure is the steadier one: it does not count the time other processes held the core.
-    """
+def _warm_up(seq: Sequence, cache: FrameCache, name: str, params: Any) -> None:
+    """One short untimed run: numba's kernels loaded from the cache (or compiled) before any timing."""
     frames = cache.load()
-    track(seq, name, params, seed=0, frames=frames[: min(3, len(frames))], start=cache.start)  # JIT/cache load
-    wall, cpu = [], []
-    for _ in range(runs):
-        c0 = time.process_time()
-        outcome = track(seq, name, params, seed=0, frames=cache, start=cache.start)
-        cpu.append(len(outcome.records) / max(time.process_time() - c0, 1e-9))
-        wall.append(outcome.stats.fps)
-    return wall, cpu
+    track(seq, name, params, seed=0, frames=frames[: min(3, len(frames))], start=cache.start)
 
 
-def _time_with_decoding(seq: Sequence, start: int, stop: int, name: str, params: Any, runs: int) -> list[float]:
-    out = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
+def _time_excl(seq: Sequence, cache: FrameCache, name: str, params: Any) -> tuple[float, float]:
+    """Decoding-excluded fps of one run (seed 0) over the decoded frames: (wall-clock fps of init/step,
+    CPU-time fps of the whole run). On a shared machine the CPU-time figure is the steadier one: it
+    does not count the time other processes held the core."""
+    c0 = time.process_time()
+    outcome = track(seq, name, params, seed=0, frames=cache, start=cache.start)
+    return outcome.stats.fps, len(outcome.records) / max(time.process_time() - c0, 1e-9)
+
+
+def _time_incl(seq: Sequence, start: int, stop: int, name: str, params: Any, threaded: bool) -> float:
+    """Decoding-included fps of one run: wall time from the first decode to the last step."""
+    t0 = time.perf_counter()
+    if threaded:
+        source: Any = Prefetch(seq, start, stop)
+    else:
         source = ((seq.load_colour(i), seq.load_depth(i)) for i in range(start, stop))
-        outcome = track(seq, name, params, seed=0, frames=source, start=start)
-        out.append(len(outcome.records) / (time.perf_counter() - t0))
-    return out
+    outcome = track(seq, name, params, seed=0, frames=source, start=start)
+    return len(outcome.records) / (time.perf_counter() - t0)
+
+
+class Baseline:
+    """An external tracker (``--baseline-cmd``) on the bench's frames, written once as PNGs."""
+
+    def __init__(self, cmd: str, cache: FrameCache, box: Any, folder: Path) -> None:
+        frames = cache.load()
+        paths = []
+        for k, (colour, _) in enumerate(frames):
+            path = folder / f"{k:06d}.png"
+            if not cv2.imwrite(str(path), colour):
+                raise ValueError(f"--baseline-cmd: cannot write {path}")
+            paths.append(str(path))
+        listing = folder / "frames.txt"
+        listing.write_text("\n".join(paths) + "\n")
+        x, y, w, h = (int(round(v)) for v in box)
+        try:
+            self.argv = [a.format(list=listing, box=f"{x} {y} {w} {h}") for a in shlex.split(cmd)]
+        except (KeyError, IndexError, ValueError) as err:
+            raise ValueError(f"--baseline-cmd: bad command {cmd!r} ({err}); "
+                             "placeholders are {list} and {box}") from None
+        # "{box}" is one argument after format(); a program wants four.
+        self.argv = [part for a in self.argv for part in (a.split() if a == f"{x} {y} {w} {h}" else [a])]
+        self.frames = len(frames)
+
+    def run(self) -> tuple[float, float]:
+        """(fps, CPU-time fps) of one run, as the program reports them."""
+        try:
+            done = subprocess.run(self.argv, capture_output=True, text=True, timeout=600)
+        except FileNotFoundError:
+            raise ValueError(f"--baseline-cmd: program not found: {self.argv[0]}") from None
+        if done.returncode != 0:
+            said = (done.stderr.strip().splitlines() or ["no message"])[-1]
+            raise ValueError(f"--baseline-cmd: {self.argv[0]} exited with {done.returncode}: {said}")
+        try:
+            out = json.loads(done.stdout.strip().splitlines()[-1])
+            fps = float(out["fps"])
+        except (IndexError, ValueError, KeyError, TypeError):
+            raise ValueError(f"--baseline-cmd: expected a JSON line with 'fps' from {self.argv[0]}, got "
+                             f"{done.stdout.strip()[-200:]!r}") from None
+        cpu_s = out.get("cpu_seconds")
+        return fps, (float(out.get("frames", self.frames)) / float(cpu_s) if cpu_s else fps)
 
 
 def measure(args: argparse.Namespace) -> dict[str, Any]:
@@ -164,30 +225,58 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         seq = open_sequence_arg(args.sequence, frames=args.frames)
     else:
         seq = SpeedProbe(args.frames)
-    start, _ = seq.first_box()
+    start, box = seq.first_box()
     stop = min(len(seq), start + args.frames)
     cache = FrameCache(seq, start=start, stop=stop, max_bytes=None)  # every frame decoded first: timing excludes decoding
     cache.load(progress=True)
+    load_before = os.getloadavg()
 
-    rows: list[SpeedRow] = []
     base: dict[str, Any] = {
         t: load_params(t, Path(params_files[t]) if t in params_files else None, presets.get(t, "default")) for t in trackers
     }
-    # (tracker, setting, params): the preset rows first, then the sweeps. Progress advances between
-    # measurements only, so it never runs inside a timed loop.
+    # (tracker, setting, params): the preset rows first, then the sweeps.
     jobs: list[tuple[str, str, Any]] = [(t, "", base[t]) for t in trackers]
     if args.sweep:
         for t in (t for t in trackers if t in _SWEEP_FIELDS):
             radius_field, m_field = _SWEEP_FIELDS[t]
             points = [(radius_field, r) for r in SWEEP_RADII] + [(m_field, m) for m in SWEEP_FEATURES]
             jobs += [(t, f"{f}={v:g}", replace_path(base[t], f, v)) for f, v in points]
-    for t, setting, p in _progress(jobs, desc="bench"):
-        excl, cpu = _time_runs(seq, cache, t, p, args.runs)
-        incl = None if setting else statistics.median(_time_with_decoding(seq, start, stop, t, p, args.runs))
-        rows.append(SpeedRow(t, setting, statistics.median(excl), incl, statistics.median(cpu), tuple(excl), None))
+    for t, _, p in jobs:
+        _warm_up(seq, cache, t, p)
+    with tempfile.TemporaryDirectory(prefix="ctrack-bench-") as tmp:
+        baseline = Baseline(args.baseline_cmd, cache, box, Path(tmp)) if args.baseline_cmd else None
+        excl: list[list[float]] = [[] for _ in jobs]
+        cpu: list[list[float]] = [[] for _ in jobs]
+        incl: list[list[float]] = [[] for _ in jobs]
+        serial: list[list[float]] = [[] for _ in jobs]
+        base_fps: list[float] = []
+        base_cpu: list[float] = []
+        # Rounds outermost: every measurement once per round, so the machine's load drifts over all alike.
+        # Progress advances between measurements only, so it never runs inside a timed loop.
+        for _ in _progress(range(args.runs), desc="bench rounds"):
+            if baseline is not None:
+                f, c = baseline.run()
+                base_fps.append(f)
+                base_cpu.append(c)
+            for j, (t, setting, p) in enumerate(jobs):
+                f, c = _time_excl(seq, cache, t, p)
+                excl[j].append(f)
+                cpu[j].append(c)
+                if not setting:
+                    incl[j].append(_time_incl(seq, start, stop, t, p, threaded=True))
+                    serial[j].append(_time_incl(seq, start, stop, t, p, threaded=False))
+    med = statistics.median
+    rows: list[SpeedRow] = []
+    if baseline is not None:
+        rows.append(SpeedRow(args.baseline_name, "--baseline-cmd", med(base_fps), None, med(base_cpu), tuple(base_fps),
+                             None))
+    for j, (t, setting, _) in enumerate(jobs):
+        rows.append(SpeedRow(t, setting, med(excl[j]), med(incl[j]) if incl[j] else None, med(cpu[j]), tuple(excl[j]),
+                             None, med(serial[j]) if serial[j] else None))
     mil = next((r.fps_excl for r in rows if r.tracker == "mil" and r.setting == ""), None)
-    if mil:
-        rows = [SpeedRow(**{**asdict(r), "ratio_to_mil": r.fps_excl / mil}) for r in rows]
+    ref = rows[0].fps_excl if baseline is not None else None
+    rows = [SpeedRow(**{**asdict(r), "ratio_to_mil": r.fps_excl / mil if mil else None,
+                        "ratio_to_baseline": r.fps_excl / ref if ref else None}) for r in rows]
     w, h = seq.image_size
     return {
         "sequence": seq.name,
@@ -196,6 +285,9 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         "runs": args.runs,
         "cv2_threads": args.threads,
         "cpus": sorted(os.sched_getaffinity(0)),
+        "load_avg_before": list(load_before),
+        "load_avg_after": list(os.getloadavg()),
+        "baseline_cmd": args.baseline_cmd,
         # What each tracker's base row ran with: its preset, then the parameter file over it if given.
         "presets": {t: presets.get(t, "default") for t in trackers},
         "params_files": {t: params_files[t] for t in trackers if t in params_files},
@@ -208,22 +300,37 @@ def render(result: dict[str, Any]) -> str:
     w, h = result["image_wh"]
     lines = [
         f"bench on {result['sequence']} ({w}×{h}, {result['frames']} frames, {_runs_said(result['runs'])}, "
-        f"cv2 threads {result['cv2_threads']}, cpus {result['cpus']})",
-        f"{'tracker':<10} {'setting':<28} {'fps (no decode)':>16} {'fps (decode)':>13} {'× mil':>7} "
-        f"{'CPU-time fps':>13} {'× mil':>7}",
+        f"cv2 threads {result['cv2_threads']}, cpus {result['cpus']}{_load_said(result)})",
+        f"{'tracker':<10} {'setting':<28} {'fps (no decode)':>16} {'fps (decode)':>13} {'serial':>7} {'× mil':>7} "
+        f"{'× base':>7} {'CPU-time fps':>13} {'× mil':>7} {'× base':>7}",
     ]
-    mil_cpu = next((r["cpu_fps_excl"] for r in result["rows"] if r["tracker"] == "mil" and not r["setting"]), None)
-    for r in result["rows"]:
+    rows = result["rows"]
+    mil_cpu = next((r["cpu_fps_excl"] for r in rows if r["tracker"] == "mil" and not r["setting"]), None)
+    base_cpu = rows[0]["cpu_fps_excl"] if result.get("baseline_cmd") else None
+
+    def num(v: float | None, fmt: str = ".1f") -> str:
+        return "" if v is None else format(v, fmt)
+
+    for r in rows:
         t = r["tracker"]
-        base = f"({result['presets'][t]}" + (f" + {Path(result['params_files'][t]).name})" if t in result["params_files"] else ")")
-        incl = "" if r["fps_incl"] is None else f"{r['fps_incl']:.1f}"
-        ratio = "" if r["ratio_to_mil"] is None else f"{r['ratio_to_mil']:.1f}"
-        cpu_ratio = "" if not mil_cpu else f"{r['cpu_fps_excl'] / mil_cpu:.1f}"
-        lines.append(f"{r['tracker']:<10} {r['setting'] or base:<28} {r['fps_excl']:>16.1f} {incl:>13} {ratio:>7} "
-                     f"{r['cpu_fps_excl']:>13.1f} {cpu_ratio:>7}")
-    if not any(r["tracker"] == "mil" for r in result["rows"]):
-        lines.append("(no mil in --trackers: no ratios)")
+        if r["setting"] == "--baseline-cmd":
+            base = "(--baseline-cmd)"
+        else:
+            base = f"({result['presets'][t]}" + (f" + {Path(result['params_files'][t]).name})"
+                                                   if t in result["params_files"] else ")")
+        lines.append(f"{t:<10} {r['setting'] if r['setting'] and r['setting'] != '--baseline-cmd' else base:<28} "
+                     f"{r['fps_excl']:>16.1f} {num(r['fps_incl']):>13} {num(r.get('fps_incl_serial')):>7} "
+                     f"{num(r['ratio_to_mil']):>7} {num(r.get('ratio_to_baseline'), '.2f'):>7} "
+                     f"{r['cpu_fps_excl']:>13.1f} {num(r['cpu_fps_excl'] / mil_cpu if mil_cpu else None):>7} "
+                     f"{num(r['cpu_fps_excl'] / base_cpu if base_cpu else None, '.2f'):>7}")
+    if not any(r["tracker"] == "mil" for r in rows):
+        lines.append("(no mil in --trackers: no ratios to mil)")
     return "\n".join(lines)
+
+
+def _load_said(result: dict[str, Any]) -> str:
+    before, after = result.get("load_avg_before"), result.get("load_avg_after")
+    return f", load {before[0]:.1f} → {after[0]:.1f}" if before and after else ""
 
 
 def _runs_said(runs: int) -> str:

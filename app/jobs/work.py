@@ -116,23 +116,23 @@ class _DecodedSequences:
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._entries: OrderedDict[tuple, tuple[Sequence, FrameCache, int]] = OrderedDict()
+        self._entries: OrderedDict[tuple, tuple[Sequence, FrameCache]] = OrderedDict()
 
     def get(self, ref: SequenceRef) -> tuple[Sequence, FrameCache]:
         key = (ref.path, ref.format, ref.frames)
         with self._lock:
             if key in self._entries:
                 self._entries.move_to_end(key)
-                seq, cache, _ = self._entries[key]
+                seq, cache = self._entries[key]
                 return seq, cache
         seq = open_sequence_arg(ref.path, format=ref.format, frames=ref.frames)
         budget = default_cache_bytes()
         cache = FrameCache(seq, start=0, max_bytes=budget)
-        frames = cache.load()
-        size = sum(c.nbytes + (d.nbytes if d is not None else 0) for c, d in frames.kept)
+        # Decoded on a thread while the first job tracks it (FrameCache.stream), not before.
+        cache.start_loading()
         with self._lock:
-            self._entries[key] = (seq, cache, size)
-            while len(self._entries) > 1 and sum(s for _, _, s in self._entries.values()) > budget:
+            self._entries[key] = (seq, cache)
+            while len(self._entries) > 1 and sum(c.nbytes for _, c in self._entries.values()) > budget:
                 self._entries.popitem(last=False)
         return seq, cache
 
@@ -166,7 +166,7 @@ def run_job(job: Job) -> RunRecord:
     first, _ = seq.first_box()
     spec = registry.get(job.tracker)
     params = spec.params_from_dict(dict(job.params))
-    outcome = track(seq, job.tracker, params, seed=job.seed, frames=cache.load()[first:], start=first)
+    outcome = track(seq, job.tracker, params, seed=job.seed, frames=cache.stream(first), start=first)
     gt = seq.ground_truth
     score = evaluate(gt, outcome.boxes)
     return RunRecord(
