@@ -122,9 +122,11 @@ class TuningState:
         self.latencies_s: list[float] = []
         self._listeners: list[Listener] = []
         self._lock = threading.RLock()
-        self._gt_cache: tuple[int, list[GroundTruth]] | None = None
+        # Keyed by the session's Annotator (its identity) and revision: two sessions can be at the same
+        # revision, and a list cached for one must never be read as the other's GT.
+        self._gt_cache: tuple[Any, int, list[GroundTruth]] | None = None
         self.last_tracker_s: float | None = None
-        self._pending_run: Run | None = None
+        self._pending_run: tuple[Run, RunManager] | None = None  # with the manager (session) it ran in
         self._timed_generation = -1
         self._wake = threading.Event()
         self._closing = False
@@ -159,9 +161,11 @@ class TuningState:
             if seq is not None:
                 sink = StoreSink(self.ctx.store, self.ctx.session_name) if self.ctx.session_name else None
                 # The session's decoded frames, shared with the web tool's display cache.
-                self.manager = RunManager(seq, debounce_s=self.debounce_s, sink=sink, cache=self.ctx.decoded)
-                self.manager.on_progress(self._on_progress)
-                self.manager.on_finished(self._on_finished)
+                manager = RunManager(seq, debounce_s=self.debounce_s, sink=sink, cache=self.ctx.decoded)
+                manager.on_progress(lambda run, m=manager: self._on_progress(run, m))
+                manager.on_finished(lambda run, m=manager: self._on_progress(run, m))
+                self.manager = manager
+            self._pending_run = None  # a run of the previous session is never shown on this one
             self.start_frame = self._first_gt_frame()
         self._notify(TuningEvent.SESSION)
 
@@ -181,10 +185,12 @@ class TuningState:
         if gt is None:
             return []
         rev = gt.revision
-        if self._gt_cache is None or self._gt_cache[0] != rev:
+        cached = self._gt_cache
+        if cached is None or cached[0] is not gt or cached[1] != rev:
             ann = gt.all()
-            self._gt_cache = (rev, [gt_of(ann.get(i)) for i in range(self.n_frames)])
-        return self._gt_cache[1]
+            cached = (gt, rev, [gt_of(ann.get(i)) for i in range(gt.n_frames)])
+            self._gt_cache = cached
+        return cached[2]
 
     def _first_gt_frame(self) -> int:
         for i, g in enumerate(self.gt()):
@@ -289,47 +295,50 @@ class TuningState:
     # Partial results are published at most this often; the final one at once.
     UI_PERIOD_S = 0.25
 
-    def _on_progress(self, run: Run) -> None:
+    def _on_progress(self, run: Run, manager: RunManager) -> None:
         """From the run worker: hand the run to the publisher thread and return at once.
 
         Building the views and redrawing every tab happens on the publisher thread, so the tracker
-        loop never waits for the UI (the UI work runs at most every ``UI_PERIOD_S``).
+        loop never waits for the UI (the UI work runs at most every ``UI_PERIOD_S``). A run of a
+        manager that is no longer the current one (the session was switched) is dropped.
         """
         if run.cancelled:
             return
         with self._lock:
-            self._pending_run = run
+            if manager is not self.manager:
+                return
+            self._pending_run = (run, manager)
         self._wake.set()
-
-    def _on_finished(self, run: Run) -> None:
-        self._on_progress(run)
 
     def _publish_loop(self) -> None:
         while not self._closing:
             self._wake.wait()
             self._wake.clear()
             with self._lock:
-                run, self._pending_run = self._pending_run, None
-            if run is None:
+                pending, self._pending_run = self._pending_run, None
+            if pending is None:
                 continue
-            if self.manager is not None and run.generation != self.manager.generation and not run.done:
+            run, manager = pending
+            if run.generation != manager.generation and not run.done:
                 continue  # superseded while queued
             try:
-                self._publish(run)
+                self._publish(run, manager)
             except Exception:  # noqa: BLE001 - keep publishing later runs
                 traceback.print_exc()
             if not run.done:
                 # Throttle partial updates, but let a finished run through immediately.
                 deadline = time.perf_counter() + self.UI_PERIOD_S
                 while time.perf_counter() < deadline and not self._closing:
-                    pending = self._pending_run
-                    if pending is not None and pending.done:
+                    nxt = self._pending_run
+                    if nxt is not None and nxt[0].done:
                         break
                     time.sleep(0.01)
 
-    def _publish(self, run: Run) -> None:
+    def _publish(self, run: Run, manager: RunManager) -> None:
         view = self._view_of(run)
         with self._lock:
+            if manager is not self.manager:
+                return  # the session was switched while this view was built
             self.current = view
             self._recompare()
         # Partial results go out as PROGRESS so panels can keep their per-update cost low while the
