@@ -14,10 +14,9 @@ Conventions of each format (what a round trip keeps):
   ``out-of-view`` → out of view. Export writes ``occlusion.tag`` and ``out-of-frame.tag``.
 * ``json`` — every field of every annotation (box, flags, origin, keyframe, author, time); lossless.
 
-In the line formats an unlabelled frame *between* labelled ones can only be written as absent (NaN);
-the export report says so. Frames after the last labelled one get no line, as in the datasets.
-Floats are written in shortest round-trip form, so a 0-based export re-reads bit-exactly; OTB's +1
-shift can move a non-integer coordinate by one ulp.
+The line formats get one line per frame of the sequence: an unlabelled frame can only be written as a
+NaN row (the same as absent; OTB, with no such row, refuses and counts them); the export report
+counts them. Boxes are rounded to 2 decimals (``BOX_DECIMALS``) and written in their shortest form.
 
 Import is one edit (one undo step, one transaction): a file with any bad line raises
 :class:`~sessions.errors.DatasetError` naming file and line, and nothing stored changes.
@@ -58,6 +57,17 @@ class ExportReport:
     n_lines: int
     files: tuple[Path, ...]
     notes: tuple[str, ...]
+    n_frames: int = 0  # frames of the sequence (a line format writes one line for each)
+    unlabelled: int = 0  # of those, frames with no label (written as the format's unknown: a NaN row)
+
+    def summary(self) -> str:
+        """One line: how many frames the export covers and how many of them are unlabelled."""
+        if self.format == "json":
+            return f"{self.n_frames - self.unlabelled} of {self.n_frames} frames labelled"
+        what = f"{self.n_lines} line(s), one per frame"
+        if self.unlabelled:
+            what += f"; {self.unlabelled} of {self.n_frames} frames unlabelled, written as NaN rows"
+        return what
 
 
 # ---- format detection -------------------------------------------------------------------------
@@ -201,9 +211,12 @@ def _finite(v: Any, what: str) -> float:
 # ---- writing ----------------------------------------------------------------------------------
 
 
+BOX_DECIMALS = 2  # text formats: boxes rounded to 1/100 px (annotation is not more precise than that)
+
+
 def _num(v: float) -> str:
-    """Shortest text that parses back to the same float (integers without a decimal point)."""
-    v = float(v)
+    """``v`` rounded to :data:`BOX_DECIMALS` decimals, in its shortest text (integers without a decimal point)."""
+    v = round(float(v), BOX_DECIMALS) + 0.0  # + 0.0: no "-0"
     return str(int(v)) if v.is_integer() and abs(v) < 2**53 else repr(v)
 
 
@@ -271,20 +284,24 @@ def write_gt(
             ],
         }
         _atomic_write(p, json.dumps(doc, indent=1) + "\n")
-        return ExportReport(p, format, len(annotations), (p,), ())
-    last = max(by_frame) if by_frame else -1
-    frames = range(last + 1)
+        labelled = len({a.frame for a in annotations if 0 <= a.frame < n_frames})
+        return ExportReport(p, format, len(annotations), (p,), (), n_frames, n_frames - labelled)
+    # One line per frame of the sequence, labelled or not: a file shorter than the sequence would be
+    # read by every tool as a sequence that ends early.
+    frames = range(n_frames)
     notes: list[str] = []
     holes = [i for i in frames if i not in by_frame]
     if format == "otb":
         bad = [i for i in frames if i not in by_frame or by_frame[i].box is None]
         if bad:
             what = "unlabelled" if bad[0] not in by_frame else "absent"
-            raise ValueError(f"OTB cannot hold frame {bad[0]} ({what}; {len(bad)} such frame(s) before the last box): "
-                             "OTB has no absent marker; export as ptb, vot or json")
+            n_holes = sum(1 for i in bad if i not in by_frame)
+            raise ValueError(f"OTB cannot hold frame {bad[0]} ({what}; {len(bad)} of {n_frames} frames have no box: "
+                             f"{len(bad) - n_holes} absent, {n_holes} unlabelled): OTB has no absent or unknown "
+                             "marker; export as ptb, vot or json")
     if holes:
-        notes.append(f"{len(holes)} unlabelled frame(s) between labelled ones written as absent "
-                     f"(first: frame {holes[0]}); {format} cannot tell unlabelled from absent")
+        notes.append(f"{len(holes)} of {n_frames} frames unlabelled (first: frame {holes[0]}), written as NaN rows; "
+                     f"{format} cannot tell unlabelled from absent")
     flagged = [i for i in by_frame if by_frame[i].occluded or by_frame[i].out_of_view]
     if flagged and format in ("otb", "ptb"):
         notes.append(f"occluded/out-of-view flags of {len(flagged)} frame(s) not written ({format} has no flags)")
@@ -319,7 +336,7 @@ def write_gt(
             flags = [int(bool(getattr(by_frame[i], attr))) if i in by_frame else 0 for i in frames]
             _atomic_write(tp, "".join(f"{v}\n" for v in flags))
             files.append(tp)
-    return ExportReport(p, format, len(lines), tuple(files), tuple(notes))
+    return ExportReport(p, format, len(lines), tuple(files), tuple(notes), n_frames, len(holes))
 
 
 # ---- store glue -------------------------------------------------------------------------------

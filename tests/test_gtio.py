@@ -45,6 +45,7 @@ def test_json_round_trip_keeps_every_field(store: Store, tmp_path: Path) -> None
     _fill(store)
     rep = gtio.export_gt(store, "a", tmp_path / "gt.json", "json")
     assert rep.n_lines == 10 and rep.notes == ()
+    assert (rep.n_frames, rep.unlabelled) == (12, 2) and rep.summary() == "10 of 12 frames labelled"
     edit = gtio.import_gt(store, "b", tmp_path / "gt.json")
     assert edit is not None and edit.n_frames == 10
     assert store.annotations("b") == store.annotations("a")  # author, time, origin, flags, keyframe
@@ -58,13 +59,25 @@ def test_vot_round_trip_keeps_boxes_absent_and_flags(store: Store, tmp_path: Pat
     rep = gtio.export_gt(store, "a", out, "vot")
     assert {p.name for p in rep.files} == {"groundtruth.txt", "occlusion.tag", "out-of-frame.tag"}
     lines = out.read_text().splitlines()
-    assert lines[0] == "0,0,10,10" and lines[7] == "nan,nan,nan,nan" and len(lines) == 10
-    assert (out.parent / "occlusion.tag").read_text().split() == ["0"] * 7 + ["1", "1", "0"]
+    # One line per frame of the 12-frame sequence: the unlabelled frames 10 and 11 too, as NaN rows, said.
+    assert lines[0] == "0,0,10,10" and lines[7] == "nan,nan,nan,nan" and len(lines) == 12
+    assert lines[1] == "0.1,2.67,10.33,7.5" and lines[9] == "0,123456.79,100000,0.5"  # 2 decimals
+    assert lines[10:] == ["nan,nan,nan,nan"] * 2
+    assert (rep.n_lines, rep.n_frames, rep.unlabelled) == (12, 12, 2)
+    assert any(n.startswith("2 of 12 frames unlabelled (first: frame 10), written as NaN rows") for n in rep.notes)
+    assert "2 of 12 frames unlabelled" in rep.summary()
+    assert (out.parent / "occlusion.tag").read_text().split() == ["0"] * 7 + ["1", "1", "0", "0", "0"]
     gtio.import_gt(store, "b", out)
-    a, b = store.annotations("a"), store.annotations("b")
-    # Bit-exact boxes (0-based, shortest round-trip floats) and both flags; origin becomes "imported".
-    assert [(x.frame, x.box, x.occluded, x.out_of_view) for x in a] == [(x.frame, x.box, x.occluded, x.out_of_view) for x in b]
-    assert {x.origin for x in b} == {Origin.IMPORTED}
+    a, b = store.annotations("a"), {x.frame: x for x in store.annotations("b")}
+    # Boxes to 1/100 px (0-based) and both flags; origin becomes "imported"; the NaN rows read back as absent.
+    for x in a:
+        y = b[x.frame]
+        assert (x.occluded, x.out_of_view) == (y.occluded, y.out_of_view)
+        assert (x.box is None) == (y.box is None)
+        if x.box is not None:
+            assert y.box == pytest.approx(tuple(round(v, 2) for v in x.box), abs=1e-9)
+    assert b[10].box is None and b[11].box is None
+    assert {x.origin for x in b.values()} == {Origin.IMPORTED}
 
 
 def test_vot_export_names_leftover_tag_files(store: Store, tmp_path: Path) -> None:
@@ -87,12 +100,13 @@ def test_otb_round_trip_is_one_based(store: Store, tmp_path: Path) -> None:
     store.set_box("a", 1, (0.1, 2.675, 10.5, 7.25))
     store.set_box("a", 2, (99, 7, 3, 4))
     out = tmp_path / "groundtruth_rect.txt"
+    for f in range(3, 12):
+        store.set_box("a", f, (1, 2, 3, 4))  # OTB holds only a sequence labelled to its end
     gtio.export_gt(store, "a", out, "otb")
-    assert out.read_text() == "1,1,10,10\n1.1,3.675,10.5,7.25\n100,8,3,4\n"
+    assert out.read_text() == "1,1,10,10\n1.1,3.67,10.5,7.25\n100,8,3,4\n" + "2,3,3,4\n" * 9  # 2 decimals
     gtio.import_gt(store, "b", out)
     for x, y in zip(store.annotations("a"), store.annotations("b"), strict=True):
-        # OTB's +1 shift on write and -1 on read may move a non-integer coordinate by an ulp.
-        assert x.box == pytest.approx(y.box, abs=1e-12)
+        assert y.box == pytest.approx(tuple(round(v, 2) for v in x.box), abs=1e-9)
     assert store.annotations("b")[2].box == BoxXYWH(99, 7, 3, 4)
 
 
@@ -100,9 +114,15 @@ def test_otb_cannot_hold_absent_frames(store: Store, tmp_path: Path) -> None:
     store.set_box("a", 0, (0, 0, 10, 10))
     store.set_absent("a", 1)
     store.set_box("a", 2, (0, 0, 10, 10))
-    with pytest.raises(ValueError, match=r"OTB cannot hold frame 1 \(absent"):
+    with pytest.raises(ValueError, match=r"OTB cannot hold frame 1 \(absent; 10 of 12 frames have no box: "
+                       r"1 absent, 9 unlabelled\)"):
         gtio.export_gt(store, "a", tmp_path / "gt.txt", "otb")
     assert not (tmp_path / "gt.txt").exists()
+    for f in range(1, 12):
+        store.set_box("a", f, (0, 0, 10, 10))
+    store.clear("a", 11)  # only the last frame unlabelled: still refused (the file would end early)
+    with pytest.raises(ValueError, match=r"OTB cannot hold frame 11 \(unlabelled; 1 of 12 frames"):
+        gtio.export_gt(store, "a", tmp_path / "gt.txt", "otb")
 
 
 def test_real_otb_file_matches_the_reader(store: Store, tmp_path: Path) -> None:
@@ -123,16 +143,21 @@ def test_real_ptb_files_round_trip_byte_for_byte(tmp_path: Path, name: str) -> N
         assert gt == seq.ground_truth  # same boxes, same absent frames, same unlabelled tail
         out = tmp_path / f"{name}.txt"
         gtio.export_gt(s, "p", out, "ptb")
-    # Same text as the benchmark's own file, including PTB's 5th column on NaN rows.
-    assert out.read_text() == src.read_text().rstrip("\n") + "\n"
+    # Same text as the benchmark's own file, including PTB's 5th column on NaN rows; frames after the
+    # file's last line (PTB leaves a tail unlabelled) get NaN rows, so the file covers the sequence.
+    ours, theirs = out.read_text().splitlines(), src.read_text().rstrip("\n").splitlines()
+    assert len(ours) == len(seq) and ours[:len(theirs)] == theirs
+    last = max([int(ln.rsplit(",", 1)[1]) for ln in theirs if not ln.startswith("NaN")], default=0)
+    assert ours[len(theirs):] == [f"NaN,NaN,NaN,NaN,{last}"] * (len(seq) - len(theirs))
 
 
 def test_ptb_holes_become_absent_with_a_note(store: Store, tmp_path: Path) -> None:
     store.set_box("a", 0, (0, 0, 10, 10))
     store.set_box("a", 3, (1, 1, 10, 10), occluded=True)
     rep = gtio.export_gt(store, "a", tmp_path / "x.txt", "ptb")
-    assert (tmp_path / "x.txt").read_text() == "0,0,10,10,1\nNaN,NaN,NaN,NaN,1\nNaN,NaN,NaN,NaN,1\n1,1,10,10,4\n"
-    assert any("2 unlabelled frame(s)" in n for n in rep.notes)
+    assert (tmp_path / "x.txt").read_text() == ("0,0,10,10,1\nNaN,NaN,NaN,NaN,1\nNaN,NaN,NaN,NaN,1\n1,1,10,10,4\n"
+                                               + "NaN,NaN,NaN,NaN,4\n" * 8)
+    assert any("10 of 12 frames unlabelled" in n for n in rep.notes)
     assert any("flags of 1 frame(s) not written" in n for n in rep.notes)
 
 

@@ -43,6 +43,15 @@ def test_new_list_show_export_import(tmp_path: Path, seq: Path, capsys: pytest.C
     assert code == 0 and "1 frame(s) changed" in out
     with Store(home) as s:
         assert s.get_annotation("couple", 0).absent
+        for f in range(6, 15):
+            s.clear("couple", f)
+    # Labels up to frame 5 of 15: still one line per frame, and the count of unlabelled ones said.
+    code, out, err = _run(capsys, "session", "export-gt", "couple", "--format", "vot", "--out", str(gt),
+                          "--home", str(home))
+    lines = gt.read_text().splitlines()
+    assert code == 0 and len(lines) == 15 and lines[6:] == ["nan,nan,nan,nan"] * 9
+    assert "wrote 15 line(s), one per frame; 9 of 15 frames unlabelled, written as NaN rows (vot)" in out
+    assert "9 of 15 frames unlabelled (first: frame 6)" in err
 
 
 def test_home_from_environment(tmp_path: Path, seq: Path, capsys: pytest.CaptureFixture[str],

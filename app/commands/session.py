@@ -261,8 +261,8 @@ def _import_gt(store: Store, args: argparse.Namespace) -> int:
 
 def _export_gt(store: Store, args: argparse.Namespace) -> int:
     report = gtio.export_gt(store, args.name, _gt_out(args.out, args.format), args.format)
-    print(f"session {args.name}: wrote {report.n_lines} {args.format} line(s) to "
-          + ", ".join(str(f) for f in report.files))
+    where = ", ".join(str(f) for f in report.files)
+    print(f"session {args.name}: wrote {report.summary()} ({args.format}) to {where}")
     for note in report.notes:
         print(f"note: {note}", file=sys.stderr)
     return 0
