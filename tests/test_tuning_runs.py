@@ -119,27 +119,43 @@ def test_burst_of_requests_inside_the_debounce_window_runs_once(seq):
         m.cache.load()
         runs = [m.submit(request(seq, start=s)) for s in (0, 1, 2, 3)]
         assert m.wait_idle(60)
-        # The first of the burst may have started at once (leading edge) and been cancelled; the
-        # ones inside the window never start; only the last runs to completion.
-        assert runs[1].generation not in started and runs[2].generation not in started
-        assert started[-1] == runs[-1].generation
+        # One run per settled value: none of the burst but the last ever starts (typing "60" runs
+        # 60, not 6 and then 60; issue #19 bug 7).
+        assert started == [runs[-1].generation]
+        assert all(r.started_at is None for r in runs[:-1])
         assert [r for r in runs if r.done and not r.cancelled] == [runs[-1]]
         assert runs[-1].records[0].index == 3
     finally:
         m.close()
 
 
-def test_a_lone_change_starts_without_waiting_for_the_debounce(seq):
-    # With a 60 s window, a trailing-edge-only debounce could not finish inside the 30 s wait.
+def test_a_debounced_change_waits_for_the_values_to_rest_and_a_newer_one_cancels_the_run(seq):
     m = RunManager(seq, debounce_s=60.0, progress_every_s=0.0)
     try:
         m.cache.load()
         lone = m.submit(request(seq, start=0))
-        assert m.wait_idle(30) and lone.done and not lone.cancelled
-        # A change right after it is inside the window: it waits for the values to rest.
-        follow = m.submit(request(seq, start=1))
         time.sleep(0.5)
-        assert follow.started_at is None and m.busy
+        assert lone.started_at is None and m.busy  # not started while a newer value may still come
+        now = m.submit(request(seq, start=0), debounce=False)  # the Run button: at once
+        assert m.wait_idle(30) and now.done and not now.cancelled and lone.started_at is None
+    finally:
+        m.close()
+    # A newer debounced value cancels the run in progress at once, not when its own window ends.
+    m = RunManager(seq, debounce_s=60.0, progress_every_s=0.0)
+    newer: list[Run] = []
+
+    def on_progress(run: Run) -> None:
+        if run.generation == 1 and len(run.records) == 3 and not newer:
+            newer.append(m.submit(request(seq, start=1)))
+
+    m.on_progress(on_progress)
+    try:
+        m.cache.load()
+        first = m.submit(request(seq, start=0), debounce=False)
+        deadline = time.monotonic() + 30
+        while not first.cancelled and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert first.cancelled and len(first.records) == 3 and newer[0].started_at is None
         m.cancel()
     finally:
         m.close()

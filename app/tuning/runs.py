@@ -139,7 +139,6 @@ class RunManager:
         self._generation = 0
         self._pending: Run | None = None
         self._last_submit = 0.0  # when the pending request's debounce window started
-        self._prev_request = -1e9  # perf_counter of the latest submit, debounced or not
         self._current: Run | None = None  # the newest run that started
         self._latest_complete: Run | None = None
         self._closed = False
@@ -173,13 +172,11 @@ class RunManager:
             self._generation += 1
             run = Run(self._generation, request, len(self.seq) - request.start, time.perf_counter())
             self._pending = run
-            # Debounce on the trailing edge only inside a burst: a change that comes after a quiet
-            # ``debounce_s`` (a typed value, a click on the track, a preset) starts at once; the
-            # changes that follow it within the window (a drag) wait until the values rest, and
-            # the run started by the first one is cancelled by them within a frame.
-            quiet = run.submitted_at - self._prev_request >= self.debounce_s
-            self._prev_request = run.submitted_at
-            self._last_submit = run.submitted_at if debounce and not quiet else run.submitted_at - self.debounce_s
+            # Debounce on the trailing edge: a debounced request (a slider, a typed number) starts once
+            # no newer one came for ``debounce_s``, so typing "60" runs γ = 60 only, not 6 and then 60,
+            # and a drag runs its resting value only. The new generation cancels a run in progress
+            # at its next frame. Run buttons pass ``debounce=False`` and start at once.
+            self._last_submit = run.submitted_at if debounce else run.submitted_at - self.debounce_s
             self._cond.notify_all()
         return run
 
