@@ -480,15 +480,23 @@ class ClientView:
         self._sent_key, self._sent_entry, self._sent_band = key, entry, band
 
     # -- panels and errors ------------------------------------------------------------------------
+    # Colours of notifications that stay until the user closes them: an error or a warning missed
+    # because it vanished after a few seconds is worse than one more click.
+    STICKY_COLOURS = ("red", "yellow", "orange")
+
     def notify(self, title: str, body: str = "", *, colour: str | None = None, seconds: float = 3.0) -> None:
-        self.client.add_notification(title, body, auto_close_seconds=seconds, color=colour)  # type: ignore[arg-type]
+        """A toast; a red/yellow one (error, warning) stays until closed, any other closes after ``seconds``."""
+        sticky = colour in self.STICKY_COLOURS
+        self.client.add_notification(title, body, auto_close_seconds=None if sticky else seconds,
+                                     color=colour, with_close_button=True)  # type: ignore[arg-type]
 
     def notify_error(self, title: str, err: BaseException | str) -> None:
+        """A red notification that stays until the user closes it."""
         msg = str(err) if str(err) else type(err).__name__
         if isinstance(err, BaseException) and not isinstance(err, (ValueError, KeyError, FileNotFoundError, IndexError)):
             traceback.print_exception(err)  # unexpected: full trace on the server console only
         try:
-            self.client.add_notification(title, msg, auto_close_seconds=8.0, color="red")
+            self.notify(title, msg, colour="red")
         except Exception:  # noqa: BLE001 - the tab may be gone
             pass
 

@@ -36,6 +36,11 @@ class SessionPanel(Panel):
         with gui.add_folder("Export ground truth", expand_by_default=False):
             self.fmt = gui.add_dropdown("Format", sui.EXPORT_FORMATS, initial_value=sui.EXPORT_FORMATS[0])
             self.export = gui.add_button("Export")
+            # The last export stays here (what it covers, where it went) with its download button:
+            # a toast with the link is easily missed.
+            self.export_info = gui.add_markdown("")
+            self.download = gui.add_button("Download", visible=False)
+        self._last_export: sui.Export | None = None
 
         @self.open_btn.on_click
         @view.guarded("Cannot open session")
@@ -75,15 +80,32 @@ class SessionPanel(Panel):
                 note.remove()
             self._created(name)
 
+        def export_failed(err: Exception) -> None:
+            self.export_info.content = f"**Export refused** ({self.fmt.value}): {err}"
+            self.download.visible = False
+
         @self.export.on_click
-        @view.guarded("Export failed")
+        @view.guarded("Export failed", on_error=export_failed)
         def _(_) -> None:
             done = sui.export_gt(ctx, str(self.fmt.value))
+            self._last_export = done
             view.client.send_file_download(done.filename, done.data)
             # What the format could not hold (e.g. OTB/PTB have no occlusion flags) is said, not dropped.
-            notes = "".join(f". Note: {n}" for n in done.notes)
-            view.notify("Exported", f"{done.filename} (also saved to {done.path}){notes}",
-                        colour="yellow" if done.notes else None, seconds=12.0 if done.notes else 3.0)
+            notes = "".join(f"  \nNote: {n}" for n in done.notes)
+            self.export_info.content = (f"**Exported** `{done.filename}`: {done.summary}  \n"
+                                        f"saved to `{short_path(str(done.path))}`{notes}")
+            self.download.label = f"Download {done.filename}"
+            self.download.visible = True
+            view.notify("Exported", f"{done.filename}: {done.summary} (also saved to {done.path})"
+                        + "".join(f". Note: {n}" for n in done.notes), colour="yellow" if done.notes else None)
+
+        @self.download.on_click
+        @view.guarded("Download failed")
+        def _(_) -> None:
+            done = self._last_export
+            if done is None:
+                raise ValueError("nothing exported yet")
+            view.client.send_file_download(done.filename, done.data, save_immediately=True)
 
         self.on_session()
 

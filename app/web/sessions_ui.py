@@ -167,6 +167,7 @@ class Export:
     data: bytes
     path: Path
     notes: tuple[str, ...]
+    summary: str = ""  # how many frames it covers, how many unlabelled (ExportReport.summary)
 
 
 def export_gt(ctx: AppContext, fmt: str) -> Export:
@@ -186,9 +187,9 @@ def export_gt(ctx: AppContext, fmt: str) -> Export:
     path.parent.mkdir(parents=True, exist_ok=True)
     report = _export(ctx.store, ctx.session_name, path, fmt)
     if len(report.files) == 1:
-        return Export(path.name, path.read_bytes(), path, report.notes)
+        return Export(path.name, path.read_bytes(), path, report.notes, report.summary())
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
         for f in report.files:
             zf.write(f, f"{stem}/{f.name}")
-    return Export(f"{stem}.zip", buf.getvalue(), path.parent, report.notes)
+    return Export(f"{stem}.zip", buf.getvalue(), path.parent, report.notes, report.summary())

@@ -158,6 +158,10 @@ def test_two_tabs_have_own_cursor_and_see_each_others_edits(browser, tab: Tab, s
         tab.wait_frame(41)
         assert "keyframe" in tab.status_text()
         other.shot(artifacts, "06-second-tab")
+    except AssertionError:
+        other.shot(artifacts, "06-second-tab-failed")
+        tab.shot(artifacts, "06-first-tab-failed")
+        raise
     finally:
         other.close()
 
@@ -326,6 +330,12 @@ def test_export_from_ui(tab: Tab, server) -> None:
     with tab.page.expect_download(timeout=20000) as dl:
         tab.page.get_by_role("link", name=re.compile(r"demo-vot\.zip")).first.click()
     assert dl.value.suggested_filename == "demo-vot.zip"
+    # The panel keeps what was exported (one line per frame) and a download button of its own.
+    exported = re.compile(r"Exported demo-vot\.zip: 300 line\(s\), one per frame")
+    tab.page.get_by_text(exported).first.wait_for(timeout=10000)
+    with tab.page.expect_download(timeout=20000) as again:
+        tab.click_button("Download demo-vot.zip")
+    assert again.value.suggested_filename == "demo-vot.zip"
     with zipfile.ZipFile(dl.value.path()) as zf:
         members = ("groundtruth.txt", "occlusion.tag", "out-of-frame.tag")
         assert sorted(zf.namelist()) == [f"demo-vot/{n}" for n in members]
@@ -336,8 +346,16 @@ def test_export_from_ui(tab: Tab, server) -> None:
     tab.page.get_by_label("Format").click()
     tab.page.get_by_role("option", name="otb", exact=True).click()
     tab.click_button("Export")
-    tab.page.get_by_text(re.compile(r"OTB cannot hold frame \d+")).first.wait_for(timeout=10000)
+    refusal = tab.page.locator(".mantine-Notification-root", has_text=re.compile(r"OTB cannot hold frame \d+"))
+    refusal.first.wait_for(timeout=10000)
     assert not (server.home / "exports" / "demo-otb.txt").exists()
+    # Said in the panel too, and the error stays until dismissed (it closed itself after a few seconds).
+    tab.page.get_by_text(re.compile(r"Export refused \(otb\): OTB cannot hold frame")).first.wait_for(timeout=10000)
+    assert not tab.page.get_by_role("button", name="Download demo-vot.zip").first.is_visible()
+    time.sleep(10.0)
+    assert refusal.first.is_visible(), "the refusal closed itself"
+    refusal.first.locator(".mantine-Notification-closeButton").click()
+    refusal.first.wait_for(state="detached", timeout=10000)
     tab.page.get_by_role("tab", name="Annotate").click()
 
 
