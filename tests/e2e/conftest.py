@@ -140,7 +140,11 @@ def server_home(demo_home_template, tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def server(server_home) -> Iterator[ServerProcess]:
+def server(server_home, request) -> Iterator[ServerProcess]:
     srv = start_server(server_home)
     yield srv
     srv.stop()
+    # The server's console, for a failure seen only in CI (a callback's error is a toast in the page).
+    ARTIFACTS.mkdir(exist_ok=True)
+    (ARTIFACTS / f"server-{request.module.__name__.rsplit('.', 1)[-1]}.log").write_text(
+        "\n".join(srv.output + ["--- stderr ---"] + srv.errors) + "\n")

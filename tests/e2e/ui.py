@@ -97,6 +97,10 @@ class Tab:
         return bb["x"] + ox + x * s, bb["y"] + oy + y * s
 
     def drag_box(self, x0: float, y0: float, x1: float, y1: float) -> None:
+        # A toast that came up after the tab opened (viser's "Software WebGL rendering detected" shows
+        # whenever the GL context is up, seconds later on a loaded machine; errors stay until closed)
+        # covers the canvas's top-left corner, and a drag that starts on one draws nothing.
+        self.close_notifications()
         a, b = self.frame_to_css(x0, y0), self.frame_to_css(x1, y1)
         self.page.mouse.move(*a)
         self.page.mouse.down()
