@@ -127,9 +127,12 @@ class Engine:
             # The scheduler runs in this process: let it give up on a job at its first dead worker, so
             # the one retry is ours (SUBMISSIONS_PER_JOB) and says so.
             try:
-                with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+                with dask.config.set({"distributed.scheduler.allowed-failures": 0,
+                                      "distributed.worker.multiprocessing-method": "forkserver"}):
+                    _preload_forkserver()
                     self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                                dashboard_address=self.dashboard, silence_logs=logging.CRITICAL)
+                                                dashboard_address=self.dashboard, silence_logs=logging.CRITICAL,
+                                                env=_ctrack_environment())
             except (OSError, RuntimeError, TimeoutError) as err:
                 raise EngineError(f"cannot start a local Dask cluster of {n} workers ({_one_line(err)})") from None
             self.client = Client(self.cluster, set_as_default=False)
@@ -268,6 +271,25 @@ class Engine:
         if isinstance(err, DatasetError):
             raise err  # bad input: the one line that names file and frame ends the run (see the module's doc)
         return Done(job, tag, None, Failure(job, _one_line(err)))
+
+
+def _preload_forkserver() -> None:
+    """Local workers are forked from one server process that has imported Dask and ctrack's job code once,
+    instead of each importing them anew (spawn): a cluster starts in about a second, not one import per
+    worker, and a process that starts several clusters (a notebook, the tests) pays for the imports once.
+
+    Only the first call in a process counts (the server then runs until the process ends). A worker the
+    nanny restarts after a death is spawned as usual."""
+    from distributed.utils import get_mp_context
+
+    ctx = get_mp_context()  # under "forkserver": distributed sets its own (longer) preload list first
+    ctx.set_forkserver_preload(["distributed", "app.jobs.work"])
+
+
+def _ctrack_environment() -> dict[str, str]:
+    """ctrack's settings as this process has them now (e.g. ``CTRACK_FRAME_CACHE_MB``): a forked worker
+    would otherwise see them as they were when the fork server started."""
+    return {k: v for k, v in os.environ.items() if k.startswith("CTRACK_")}
 
 
 @contextlib.contextmanager
