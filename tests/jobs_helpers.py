@@ -20,8 +20,12 @@ from sessions.readers import write_sequence
 BIN = Path(sys.executable).parent
 
 
-def moving_target_sequence(root: Path, name: str, n: int, seed: int, size: tuple[int, int] = (96, 128)) -> Path:
-    """A textured 20×16 target drifting over a textured background, with exact GT (CT can track it, imperfectly)."""
+def moving_target_sequence(root: Path, name: str, n: int, seed: int, size: tuple[int, int] = (96, 128),
+                           colour_ext: str = ".png") -> Path:
+    """A textured 20×16 target drifting over a textured background, with exact GT (CT can track it, imperfectly).
+
+    ``colour_ext=".jpg"`` where the exact pixels do not matter: PNG encoding of the random texture is most of
+    the time it takes to write a long sequence."""
     rng = np.random.default_rng(seed)
     h, w = size
     background = rng.integers(40, 200, (h, w, 3), dtype=np.uint8)
@@ -36,7 +40,7 @@ def moving_target_sequence(root: Path, name: str, n: int, seed: int, size: tuple
         depth = np.full((h, w), 2.0, np.float32)
         depth[y:y + 16, x:x + 20] = 1.2
         frames.append(Frame(i, colour, depth, i / 30.0, GroundTruth.box(x, y, 20, 16)))
-    return write_sequence(root / name, name, 30.0, frames, colour_ext=".png")
+    return write_sequence(root / name, name, 30.0, frames, colour_ext=colour_ext)
 
 
 @contextmanager

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -32,6 +33,23 @@ def sequences(tmp_path_factory) -> list[Path]:
     return [moving_target_sequence(root, f"s{i}", 30, seed=i) for i in range(2)]
 
 
+@pytest.fixture(scope="module")
+def long_sequence(tmp_path_factory) -> Path:
+    """400 frames: a job on it runs long enough to be killed, or interrupted, while it runs."""
+    return moving_target_sequence(tmp_path_factory.mktemp("long"), "long", 400, seed=7, size=(240, 320),
+                                  colour_ext=".jpg")
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory) -> Iterator[str]:
+    """One real `dask scheduler` + 2 `dask worker`s for the module (slow to start on a loaded machine).
+    allowed-failures 0: the scheduler hands a job lost with its worker back at once, so a retry is the
+    engine's."""
+    env = {"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0"}
+    with dask_cluster(tmp_path_factory.mktemp("cluster"), n_workers=2, env=env) as address:
+        yield address
+
+
 def _sweep(sequences: list[Path], home: Path, capsys, *where: str) -> dict:
     argv = ["sweep", *map(str, sequences), "--tracker", "ct", "--grid", "search_radius_px=8,16", "--seeds", "2",
             "--json", "--home", str(home), *where]
@@ -45,9 +63,8 @@ def _numbers(result: dict) -> dict:
             for r in result["records"]}
 
 
-def test_sweep_on_a_real_cluster_matches_local_cluster_and_one_worker(sequences, tmp_path, capsys):
-    with dask_cluster(tmp_path / "cluster") as address:
-        on_cluster = _sweep(sequences, tmp_path / "h1", capsys, "--scheduler", address)
+def test_sweep_on_a_real_cluster_matches_local_cluster_and_one_worker(sequences, cluster, tmp_path, capsys):
+    on_cluster = _sweep(sequences, tmp_path / "h1", capsys, "--scheduler", cluster)
     local = _sweep(sequences, tmp_path / "h2", capsys, "--workers", "2")
     single = _sweep(sequences, tmp_path / "h3", capsys, "--workers", "1")
     assert len(on_cluster["records"]) == 2 * 2 * 2
@@ -61,8 +78,7 @@ def test_sweep_on_a_real_cluster_matches_local_cluster_and_one_worker(sequences,
     assert any(len(set(v)) > 1 for v in srs.values())
 
 
-def _long_jobs(tmp_path: Path, n_jobs: int) -> list[Job]:
-    seq = moving_target_sequence(tmp_path, "long", 400, seed=7, size=(240, 320))
+def _long_jobs(seq: Path, n_jobs: int) -> list[Job]:
     params = to_dict(registry.get("ct").default_params())
     return [Job(SequenceRef("long", str(seq)), "ct", params, seed) for seed in range(n_jobs)]
 
@@ -113,30 +129,39 @@ class _Killer(threading.Thread):
         return self.killed
 
 
-def test_a_job_whose_worker_dies_is_retried_once_and_reported_after_a_second_death(tmp_path, capsys):
-    # allowed-failures 0: the scheduler hands a lost job back at once, so the retry seen is the engine's.
-    env = {"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0"}
-    with dask_cluster(tmp_path / "cluster", n_workers=2, env=env) as address:
-        jobs = _long_jobs(tmp_path, 2)
-        with Engine(scheduler=address, connect_timeout=60) as eng:
-            for j in jobs:
-                eng.submit(j)
-            killer = _Killer(eng, 1)
-            killer.start()
-            done = list(eng.stream())
-            assert len(killer.finish()) == 1
-        assert sorted(d.job.seed for d in done) == [0, 1]
-        assert all(d.record is not None for d in done), [d.failure for d in done]
-        assert "a worker died running ct on long seed" in capsys.readouterr().err
+def test_a_job_whose_worker_dies_is_retried_once_and_reported_after_a_second_death(cluster, long_sequence, capsys):
+    jobs = _long_jobs(long_sequence, 2)
+    with Engine(scheduler=cluster, connect_timeout=60) as eng:
+        eng.client.wait_for_workers(2, timeout=300)  # both, also after an earlier test's kills
+        for j in jobs:
+            eng.submit(j)
+        killer = _Killer(eng, 1)
+        killer.start()
+        done = list(eng.stream())
+        assert len(killer.finish()) == 1
+    assert sorted(d.job.seed for d in done) == [0, 1]
+    assert all(d.record is not None for d in done), [d.failure for d in done]
+    assert "a worker died running ct on long seed" in capsys.readouterr().err
 
-        with Engine(scheduler=address, connect_timeout=60) as eng:
-            eng.submit(jobs[0])
-            killer = _Killer(eng, 2)
-            killer.start()
-            done = list(eng.stream())
-            assert len(killer.finish()) == 2
-        assert len(done) == 1 and done[0].record is None
-        assert "its worker died 2 times" in done[0].failure.reason
+    with Engine(scheduler=cluster, connect_timeout=60) as eng:
+        eng.submit(jobs[0])
+        killer = _Killer(eng, 2)
+        killer.start()
+        done = list(eng.stream())
+        assert len(killer.finish()) == 2
+    assert len(done) == 1 and done[0].record is None
+    assert "its worker died 2 times" in done[0].failure.reason
+
+
+def test_local_workers_see_the_settings_of_their_run(monkeypatch):
+    # Local workers are forked from a server started with the first cluster; each run's CTRACK_* still counts.
+    def setting() -> str | None:
+        return os.environ.get("CTRACK_FRAME_CACHE_MB")
+
+    for value in ("64", "65"):
+        monkeypatch.setenv("CTRACK_FRAME_CACHE_MB", value)
+        with Engine(workers=1, verbose=False) as eng:
+            assert list(eng.client.run(setting).values()) == [value]
 
 
 def test_an_unreachable_scheduler_is_one_line(sequences, capsys):
@@ -153,9 +178,8 @@ def test_an_unreachable_scheduler_is_one_line(sequences, capsys):
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
 
 
-def test_ctrl_c_cancels_cleanly(tmp_path):
-    seq = moving_target_sequence(tmp_path, "long", 400, seed=3, size=(240, 320))
-    argv = [str(Path(sys.executable).parent / "ctrack"), "sweep", str(seq), "--tracker", "ct", "--grid",
+def test_ctrl_c_cancels_cleanly(long_sequence, tmp_path):
+    argv = [str(Path(sys.executable).parent / "ctrack"), "sweep", str(long_sequence), "--tracker", "ct", "--grid",
             "search_radius_px=8,12,16,20", "--seeds", "3", "--workers", "2", "--home", str(tmp_path / "home"),
             "--verbose"]  # its "running on a local cluster" line says the cluster is up
     p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
