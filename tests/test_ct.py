@@ -233,11 +233,30 @@ def test_training_positions_are_the_in_frame_part_of_the_disk_wherever_the_box_i
     from tracker.ct import _inside, disk_offsets
 
     offsets = disk_offsets(37.5, 8.0)
-    lim = np.array([560, 400])  # a 640×480 frame, 80×80 box: top-lefts 0..560 × 0..400
+    lim = (560, 400)  # a 640×480 frame, 80×80 box: top-lefts 0..560 × 0..400
     for xy0 in ([300, 200], [0, 0], [20, 390], [559, 5], [37, 37], [523, 363]):
-        xy0 = np.array(xy0)
-        every = xy0 + offsets
-        expected = every[((every >= 0) & (every <= lim)).all(axis=1)]
-        np.testing.assert_array_equal(_inside(xy0, offsets, 37, lim), expected)
-    assert len(_inside(np.array([300, 200]), offsets, 37, lim)) == len(offsets)
-    assert len(_inside(np.array([10, 10]), offsets, 37, lim)) < len(offsets)
+        every = np.array(xy0) + offsets
+        expected = every[((every >= 0) & (every <= np.array(lim))).all(axis=1)]
+        kept = _inside(tuple(xy0), offsets, 37, lim)
+        np.testing.assert_array_equal(np.array(xy0) + (offsets if kept is None else kept), expected)
+    assert _inside((300, 200), offsets, 37, lim) is None  # the whole ring fits: nothing to filter
+    assert _inside((37, 37), offsets, 37, lim) is None
+    assert len(_inside((10, 10), offsets, 37, lim)) < len(offsets)
+
+
+def test_the_grid_kernel_and_the_gather_kernel_give_identical_features():
+    from tracker.ct import _features, _features_grid, _region_integral, disk_offsets
+
+    rng = np.random.default_rng(5)
+    grey = rng.integers(0, 256, (120, 160), dtype=np.uint8)
+    core = CompressiveTracker(CTParams(), seed=1)
+    core.init(grey, BoxXYWH(50, 40, 30, 24))
+    cy, cx, wts, ptr = core._corners
+    for xy in (np.array([62, 50]) + disk_offsets(12.0), np.array([[55, 41], [70, 60], [70, 41], [61, 52]])):
+        ii, stride, x0, y0 = _region_integral(grey, xy, 30, 24)
+        px, py = xy[:, 0] - x0, xy[:, 1] - y0
+        gw, gh = int(px.max()) + 1, int(py.max()) + 1
+        grid = _features_grid(ii, stride, 0, 0, gw, gh, py * gw + px, cy * stride + cx, wts, ptr)
+        np.testing.assert_array_equal(grid, _features(ii, stride, px, py, cy * stride + cx, wts, ptr))
+        np.testing.assert_array_equal(core.features_at(grey, xy), grid)  # whichever kernel it picks
+        np.testing.assert_allclose(grid, _direct_features(grey, core._feat, xy), rtol=1e-9, atol=1e-6)

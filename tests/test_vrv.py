@@ -597,3 +597,18 @@ def test_a_bounded_re_ranking_reads_a_sparse_grid_and_still_follows_the_target()
     assert err.max() < 4.0, err.round(1)
     dense = VRVTracker(VRVParams(max_rank_px=0)).init(*scene.frames[0], scene.gt[0]).detail
     assert sparse[0].detail.features[0] == dense.features[0]  # the same best feature from a 16× sparser grid
+
+
+def test_a_caller_that_skips_the_depth_histogram_gets_every_other_detail_unchanged():
+    from sessions.synthetic import make_scenario
+
+    seq = make_scenario("glove1", seed=0, frames=40)
+    _, box = seq.first_box()
+    full, lean = registry.create("vrv"), registry.create("vrv")
+    lean.report_depth_hist = False
+    frames = list(seq)
+    a = list(run_sequence(full, ((f.colour_bgr, f.depth_m) for f in frames), box))
+    b = list(run_sequence(lean, ((f.colour_bgr, f.depth_m) for f in frames), box))
+    for ra, rb in zip(a, b, strict=True):
+        assert rb.detail.depth_hist.size == 0 and ra.detail.depth_hist.size == 32
+        assert replace(rb.detail, depth_hist=ra.detail.depth_hist) == ra.detail

@@ -89,12 +89,35 @@ class CTParams:
             )
 
 
-def to_grey(colour_bgr: np.ndarray, conversion: GreyConversion) -> np.ndarray:
-    """H×W uint8 grey image of an H×W×3 uint8 BGR frame."""
+def _grey_code(colour_bgr: np.ndarray, conversion: GreyConversion) -> int:
     if colour_bgr.ndim != 3 or colour_bgr.shape[2] != 3 or colour_bgr.dtype != np.uint8:
         raise ValueError(f"colour frame: expected H×W×3 uint8 BGR, got shape {colour_bgr.shape} {colour_bgr.dtype}")
-    code = cv2.COLOR_BGR2GRAY if conversion is GreyConversion.BGR2GRAY else cv2.COLOR_RGB2GRAY
-    return cv2.cvtColor(colour_bgr, code)
+    return cv2.COLOR_BGR2GRAY if conversion is GreyConversion.BGR2GRAY else cv2.COLOR_RGB2GRAY
+
+
+def to_grey(colour_bgr: np.ndarray, conversion: GreyConversion) -> np.ndarray:
+    """H×W uint8 grey image of an H×W×3 uint8 BGR frame."""
+    return cv2.cvtColor(colour_bgr, _grey_code(colour_bgr, conversion))
+
+
+class GreyFrame:
+    """The grey image of a BGR frame, converted only where it is read: ``frame[rows, cols]`` is
+    ``to_grey(colour)[rows, cols]`` (the conversion is per pixel, so the pixels are the same).
+
+    CT reads the search region and the sampling ring around the box, a tenth of a 640×480 frame;
+    converting the whole frame first cost more than the integral images of both regions."""
+
+    def __init__(self, colour_bgr: np.ndarray, conversion: GreyConversion) -> None:
+        self._code = _grey_code(colour_bgr, conversion)
+        self.colour = colour_bgr
+        self.shape = colour_bgr.shape[:2]
+
+    def __getitem__(self, key: tuple[slice, slice]) -> np.ndarray:
+        return cv2.cvtColor(self.colour[key], self._code)
+
+
+#: What CT's core reads a frame from: a grey image or a :class:`GreyFrame` of the colour one.
+Grey = np.ndarray | GreyFrame
 
 
 @lru_cache(maxsize=64)
@@ -118,20 +141,52 @@ def _features(ii, stride, px, py, corner_off, corner_w, ptr):  # pragma: no cove
     """F[m, k] = Σ_j w_j · ii[base_k + off_j] over feature m's rectangle corners j (CSR layout).
 
     Candidates are the inner loop: neighbouring candidates read neighbouring integral-image cells
-    for the same corner, which keeps the gather in cache and lets LLVM vectorise it.
+    for the same corner, which keeps the gather in cache. Unsigned indices spare numba's
+    negative-index check in the inner loop (15 % of this kernel's time).
     """
     k_count = px.shape[0]
     m_count = ptr.shape[0] - 1
-    base = py * stride + px
+    base = (py * stride + px).astype(np.uint64)
     out = np.zeros((m_count, k_count), dtype=np.float64)
     for m in range(m_count):
         row = out[m]
         for j in range(ptr[m], ptr[m + 1]):
-            off = corner_off[j]
+            src = ii[corner_off[j] :]
             w = corner_w[j]
             for k in range(k_count):
-                row[k] += w * ii[base[k] + off]
+                row[k] += w * src[base[k]]
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _features_grid(ii, stride, gx0, gy0, gw, gh, cell, corner_off, corner_w, ptr):  # pragma: no cover - compiled
+    """:func:`_features` of candidates that fill much of their gw×gh bounding grid (top-left gx0, gy0
+    in the region): every grid position is computed with contiguous, vectorised loads, then the
+    candidates' cells (``cell`` = row · gw + column) are picked. Each value is the same sum, in the
+    same order, as :func:`_features` computes it, so the two give identical results."""
+    m_count = ptr.shape[0] - 1
+    k_count = cell.shape[0]
+    out = np.empty((m_count, k_count), dtype=np.float64)
+    acc = np.empty((gh, gw), dtype=np.float64)
+    flat = acc.reshape(-1)
+    for m in range(m_count):
+        acc[:] = 0.0
+        for j in range(ptr[m], ptr[m + 1]):
+            start = corner_off[j] + gy0 * stride + gx0
+            w = corner_w[j]
+            for gy in range(gh):
+                src = ii[start + gy * stride : start + gy * stride + gw]
+                dst = acc[gy]
+                for gx in range(gw):
+                    dst[gx] += w * src[gx]
+        for k in range(k_count):
+            out[m, k] = flat[cell[k]]
+    return out
+
+
+# Candidates filling at least this share of their bounding grid use _features_grid: CT's disk search
+# (78 % of its square) runs 2× faster there, ct-kalman's Gaussian sets (≈40 %) gather.
+_GRID_FILL = 0.6
 
 
 # log(exp(l) + ε) = max(l, log ε) + log1p(exp(−|l − log ε|)); where |l − log ε| > _SOFT_GAP the
@@ -269,15 +324,17 @@ class HaarFeatures:
         return HaarFeatures(rects, weights, self.feature_of, self.n_features)
 
 
-def _inside(xy0: np.ndarray, offsets: np.ndarray, reach: int, lim: np.ndarray) -> np.ndarray:
-    """The positions ``xy0 + offsets`` (|offset| ≤ ``reach`` per axis) with 0 ≤ xy ≤ ``lim``, in order."""
-    xy = xy0 + offsets
-    if (xy0 >= reach).all() and (xy0 + reach <= lim).all():
-        return xy  # the whole square fits: most frames, and the per-row test is most of _train's own time
-    return xy[((xy >= 0) & (xy <= lim)).all(axis=1)]
+def _inside(xy0: tuple[int, int], offsets: np.ndarray, reach: int, lim: tuple[int, int]) -> np.ndarray | None:
+    """The offsets (|offset| ≤ ``reach`` per axis) whose positions ``xy0 + offset`` have 0 ≤ xy ≤ ``lim``,
+    in order; None when they all do (the whole square fits: most frames, and the per-row test was
+    most of _train's own time), so the caller adds ``xy0`` only to the offsets it keeps."""
+    if reach <= xy0[0] <= lim[0] - reach and reach <= xy0[1] <= lim[1] - reach:
+        return None
+    xy = np.asarray(xy0) + offsets
+    return offsets[((xy >= 0) & (xy <= np.asarray(lim))).all(axis=1)]
 
 
-def _region_integral(grey: np.ndarray, xy: np.ndarray, box_w: int, box_h: int) -> tuple[np.ndarray, int, int, int]:
+def _region_integral(grey: Grey, xy: np.ndarray, box_w: int, box_h: int) -> tuple[np.ndarray, int, int, int]:
     """Integral image of the smallest region holding every box at top-lefts ``xy`` (flat, stride, x0, y0)."""
     x0, y0 = int(xy[:, 0].min()), int(xy[:, 1].min())
     x1, y1 = int(xy[:, 0].max()) + box_w, int(xy[:, 1].max()) + box_h
@@ -301,6 +358,10 @@ class CompressiveTracker:
         self._base_size = (0, 0)
         self._size = (0, 0)
         self._corners: tuple[np.ndarray, ...] = ()  # HaarFeatures.corners() of the current layout
+        self._offsets: dict[int, np.ndarray] = {}  # flat corner offsets per integral-image row length
+        # scores_of's per-feature terms and the model arrays they were computed from (checked by identity:
+        # every update makes new arrays, so a model set from outside is seen too).
+        self._coefficients: tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]] | None = None
         m = params.n_features
         self.mu_pos, self.sigma_pos = np.zeros(m), np.ones(m)
         self.mu_neg, self.sigma_neg = np.zeros(m), np.ones(m)
@@ -316,7 +377,12 @@ class CompressiveTracker:
             raise RuntimeError("CompressiveTracker: detect/update before init")
         return self._feat
 
-    def valid_xy(self, grey: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    def _set_layout(self, feat: HaarFeatures) -> None:
+        self._feat = feat
+        self._corners = feat.corners()
+        self._offsets = {}
+
+    def valid_xy(self, grey: Grey, xy: np.ndarray) -> np.ndarray:
         """Top-lefts clipped so the whole box lies inside the frame."""
         w, h = self._size
         hi = np.array([grey.shape[1] - w, grey.shape[0] - h])
@@ -325,31 +391,43 @@ class CompressiveTracker:
         out = np.maximum(xy, 0)  # np.clip's Python wrapper costs more than the work on ~1000 rows
         return np.minimum(out, hi, out=out)
 
-    def features_at(self, grey: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    def features_at(self, grey: Grey, xy: np.ndarray) -> np.ndarray:
         """M×K feature values of the boxes whose top-left corners are the K×2 int rows of ``xy`` (inside the frame)."""
-        feat = self._require_init()
+        self._require_init()
         w, h = self._size
         ii, stride, x0, y0 = _region_integral(grey, xy, w, h)
         cy, cx, wts, ptr = self._corners
-        return _features(ii, stride, xy[:, 0] - x0, xy[:, 1] - y0, cy * stride + cx, wts, ptr)
+        off = self._offsets.get(stride)
+        if off is None:  # the region's row length is the same frame after frame: computed once per layout
+            off = self._offsets[stride] = cy * stride + cx
+        px, py = xy[:, 0] - x0, xy[:, 1] - y0
+        if len(xy) >= 64:
+            gx0, gy0 = int(px.min()), int(py.min())
+            gw, gh = int(px.max()) - gx0 + 1, int(py.max()) - gy0 + 1
+            if len(xy) >= _GRID_FILL * gw * gh:
+                return _features_grid(ii, stride, gx0, gy0, gw, gh, (py - gy0) * gw + (px - gx0), off, wts, ptr)
+        return _features(ii, stride, px, py, off, wts, ptr)
 
     # --- classifier -----------------------------------------------------------------------------
-    def _train(self, grey: np.ndarray, box: BoxXYWH) -> None:
+    def _train(self, grey: Grey, box: BoxXYWH) -> None:
         """Sample positives (disk) and negatives (ring, random subset) around ``box`` and update both models."""
         p = self.params
         w, h = self._size
-        xy0 = np.array([int(round(box.x)), int(round(box.y))])
-        lim = np.array([grey.shape[1] - w, grey.shape[0] - h])
-        pos = _inside(xy0, disk_offsets(p.pos_radius_px), int(p.pos_radius_px), lim)
-        ring = _inside(xy0, disk_offsets(p.neg_outer_px, p.neg_inner_px), int(p.neg_outer_px), lim)
+        x0, y0 = int(round(box.x)), int(round(box.y))
+        lx, ly = grey.shape[1] - w, grey.shape[0] - h
+        disk = disk_offsets(p.pos_radius_px)
+        pos = _inside((x0, y0), disk, int(p.pos_radius_px), (lx, ly))
+        pos = disk if pos is None else pos
+        ring = disk_offsets(p.neg_outer_px, p.neg_inner_px)
+        inside = _inside((x0, y0), ring, int(p.neg_outer_px), (lx, ly))
+        ring = ring if inside is None else inside
         # C++: keep probability = neg_max / area of the ring's bounding square clipped to the frame.
         r = int(p.neg_outer_px)
-        lo_sq = np.maximum(xy0 - r, 0)
-        hi_sq = np.minimum(xy0 + r, lim)
-        area = float(np.prod(np.maximum(hi_sq - lo_sq + 1, 1)))
+        area = float(max(min(x0 + r, lx) - max(x0 - r, 0) + 1, 1) * max(min(y0 + r, ly) - max(y0 - r, 0) + 1, 1))
         neg = ring[self.rng.random(len(ring)) < p.neg_max / area]
         lam = p.learning_rate
         both = np.concatenate([pos, neg])
+        both += np.array([x0, y0])
         if len(both) == 0:
             return
         f = self.features_at(grey, both)  # one integral image and one gather for both classes
@@ -360,26 +438,28 @@ class CompressiveTracker:
 
     def scores_of(self, features: np.ndarray) -> np.ndarray:
         """Naive-Bayes log-ratio H(v) of each column of an M×K feature matrix."""
-        return _scores(
-            features,
-            self.mu_pos, 1.0 / (2.0 * self.sigma_pos**2 + _EPS), np.log(self.sigma_pos + _EPS),
-            self.mu_neg, 1.0 / (2.0 * self.sigma_neg**2 + _EPS), np.log(self.sigma_neg + _EPS),
-            _LOG_EPS,
-        )
+        model = (self.mu_pos, self.sigma_pos, self.mu_neg, self.sigma_neg)
+        cached = self._coefficients
+        if cached is None or any(a is not b for a, b in zip(cached[0], model, strict=True)):
+            # Once per model: a frame scores several candidate sets (search, probes) with the same μ, σ.
+            cached = self._coefficients = (model, (
+                self.mu_pos, 1.0 / (2.0 * self.sigma_pos**2 + _EPS), np.log(self.sigma_pos + _EPS),
+                self.mu_neg, 1.0 / (2.0 * self.sigma_neg**2 + _EPS), np.log(self.sigma_neg + _EPS),
+            ))
+        return _scores(features, *cached[1], _LOG_EPS)
 
     # --- public API -----------------------------------------------------------------------------
-    def init(self, grey: np.ndarray, box: BoxXYWH) -> None:
+    def init(self, grey: Grey, box: BoxXYWH) -> None:
         """Draw the measurement matrix for this box size and train on the first frame."""
         box = BoxXYWH(*box).validate("CT initial box")
         w, h = int(round(box.w)), int(round(box.h))
         self._base = HaarFeatures.draw(self.rng, w, h, self.params)
-        self._feat = self._base
-        self._corners = self._feat.corners()
+        self._set_layout(self._base)
         self._base_size = self._size = (w, h)
         self.valid_xy(grey, np.zeros((1, 2), dtype=np.int64))  # raises if the box cannot fit
         self.relearn(grey, box)
 
-    def detect(self, grey: np.ndarray, candidates_xy: np.ndarray) -> tuple[BoxXYWH, float, np.ndarray]:
+    def detect(self, grey: Grey, candidates_xy: np.ndarray) -> tuple[BoxXYWH, float, np.ndarray]:
         """Score candidate top-left corners (K×2 int, clipped into the frame); returns best box, its score, all scores."""
         cand = np.asarray(candidates_xy, dtype=np.int64).reshape(-1, 2)
         if len(cand) == 0:
@@ -390,12 +470,12 @@ class CompressiveTracker:
         w, h = self._size
         return BoxXYWH(float(cand[best, 0]), float(cand[best, 1]), float(w), float(h)), float(scores[best]), scores
 
-    def update(self, grey: np.ndarray, box: BoxXYWH) -> None:
+    def update(self, grey: Grey, box: BoxXYWH) -> None:
         """Resample positives/negatives around ``box`` and blend them into the model with λ."""
         self._require_init()
         self._train(grey, box)
 
-    def relearn(self, grey: np.ndarray, box: BoxXYWH) -> None:
+    def relearn(self, grey: Grey, box: BoxXYWH) -> None:
         """Forget the model (μ=0, σ=1) and train at ``box``, keeping the measurement matrix."""
         self._require_init()
         m = self.params.n_features
@@ -416,8 +496,7 @@ class CompressiveTracker:
         if nw < 5 or nh < 5:
             raise ValueError(f"CT resize: expected a box of at least 5×5 px, got {w}×{h}")
         bw, bh = self._base_size
-        self._feat = self._base if (nw, nh) == (bw, bh) else self._base.scaled(nw / bw, nh / bh, nw, nh)
-        self._corners = self._feat.corners()
+        self._set_layout(self._base if (nw, nh) == (bw, bh) else self._base.scaled(nw / bw, nh / bh, nw, nh))
         self._size = (nw, nh)
 
 
@@ -446,8 +525,7 @@ class CTTracker(Tracker):
         self._box: BoxXYWH | None = None
 
     def init(self, colour_bgr: np.ndarray, depth_m: np.ndarray | None, box_xywh: BoxXYWH) -> StepResult:
-        grey = to_grey(colour_bgr, self.params.grey)
-        self.core.init(grey, BoxXYWH(*box_xywh))
+        self.core.init(GreyFrame(colour_bgr, self.params.grey), BoxXYWH(*box_xywh))
         w, h = self.core.box_size
         self._box = BoxXYWH(float(round(box_xywh[0])), float(round(box_xywh[1])), float(w), float(h))
         return StepResult(BoxXYWH(*box_xywh))
@@ -455,7 +533,7 @@ class CTTracker(Tracker):
     def step(self, colour_bgr: np.ndarray, depth_m: np.ndarray | None) -> StepResult:
         if self._box is None:
             raise RuntimeError("ct: step() before init()")
-        grey = to_grey(colour_bgr, self.params.grey)
+        grey = GreyFrame(colour_bgr, self.params.grey)
         xy0 = np.array([int(self._box.x), int(self._box.y)])
         box, best, scores = self.core.detect(grey, xy0 + disk_offsets(self.params.search_radius_px))
         self.core.update(grey, box)

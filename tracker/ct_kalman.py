@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tracker.ct import CompressiveTracker, CTParams, GreyConversion, score_margin, to_grey
+from tracker.ct import CompressiveTracker, CTParams, Grey, GreyConversion, GreyFrame, score_margin
 from tracker.kalman import CentreKalman, KalmanParams
 from tracker.params import param, validate
 from tracker.registry import TrackerSpec, register
@@ -162,7 +162,7 @@ class CTKalmanTracker(Tracker):
         return BoxXYWH.from_centre(cx, cy, float(w), float(h)).clipped_to(*self._frame_wh)
 
     def init(self, colour_bgr: np.ndarray, depth_m: np.ndarray | None, box_xywh: BoxXYWH) -> StepResult:
-        grey = to_grey(colour_bgr, self.params.ct.grey)
+        grey = GreyFrame(colour_bgr, self.params.ct.grey)
         box = BoxXYWH(*box_xywh)
         self._frame_wh = (grey.shape[1], grey.shape[0])
         self.core.init(grey, box)
@@ -171,14 +171,15 @@ class CTKalmanTracker(Tracker):
 
     def step(
         self, colour_bgr: np.ndarray, depth_m: np.ndarray | None, controls: CTControls | None = None,
-        grey: np.ndarray | None = None,
+        grey: Grey | None = None,
     ) -> StepResult:
-        """One frame. ``grey``: the frame's :func:`to_grey` conversion, if the caller already made it."""
+        """One frame. ``grey``: the frame's :func:`~tracker.ct.to_grey` conversion (or its
+        :class:`~tracker.ct.GreyFrame`), if the caller already made it."""
         if self.kalman is None:
             raise RuntimeError("ct-kalman: step() before init()")
         c = controls if controls is not None else CTControls.from_params(self.params)
         if grey is None:
-            grey = to_grey(colour_bgr, self.params.ct.grey)
+            grey = GreyFrame(colour_bgr, self.params.ct.grey)
         self._frame_wh = (grey.shape[1], grey.shape[0])
         predicted = self.kalman.predict(c.beta)
         prior_box = self._box_at(*predicted)
@@ -206,7 +207,7 @@ class CTKalmanTracker(Tracker):
 
     def relearn(self, colour_bgr: np.ndarray, box: BoxXYWH) -> None:
         """Re-initialise the classifier at ``box`` (its position; the feature layout's size is kept)."""
-        grey = to_grey(colour_bgr, self.params.ct.grey)
+        grey = GreyFrame(colour_bgr, self.params.ct.grey)
         w, h = self.core.box_size
         cx, cy = BoxXYWH(*box).centre
         self.core.relearn(grey, BoxXYWH.from_centre(cx, cy, w, h).clipped_to(grey.shape[1], grey.shape[0]))

@@ -494,6 +494,9 @@ class VRVTracker(Tracker):
         # uint8 weight = round(255 · min(max(L, 0), L_sat) / L_sat); L can never exceed log(1/δ).
         self._saturation = min(params.weight_saturation, float(np.log(1.0 / params.delta)))
         self._kf: CentreKalman | None = None
+        #: Whether VRVDetail.depth_hist is computed (else it is empty): a caller that never reads it
+        #: (``rgbd`` keeps its own metric histogram) saves a quantisation and a histogram per frame.
+        self.report_depth_hist = True
 
     # ----------------------------------------------------------------------------------- public API
     def init(self, colour_bgr: np.ndarray, depth_m: np.ndarray | None, box_xywh: BoxXYWH) -> StepResult:
@@ -739,9 +742,12 @@ class VRVTracker(Tracker):
         f_rows, f_cols = box_slices(box, depth.shape[1], depth.shape[0])
         box_depth = depth[f_rows, f_cols]
         nb = self.params.depth_hist_bins
-        hist = np.zeros(nb, np.float32)
+        hist = np.zeros(nb if self.report_depth_hist else 0, np.float32)
         n_valid = 0
-        if box_depth.size:  # the centre is kept in the image, but a 1-px sliver can round away
+        if box_depth.size and not self.report_depth_hist:
+            d32 = box_depth if box_depth.dtype == np.float32 else box_depth.astype(np.float32)
+            n_valid = cv2.countNonZero(cv2.compare(d32, 0.0, cv2.CMP_GT))  # quantise_masked's mask, alone
+        elif box_depth.size:  # the centre is kept in the image, but a 1-px sliver can round away
             inverted, mask = quantise_masked(box_depth, *self._range)
             n_valid = cv2.countNonZero(mask)
             if n_valid:
