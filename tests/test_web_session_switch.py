@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import random
 import time
+from types import SimpleNamespace
 
 import pytest
 
 from app.tuning import extension
 from app.tuning.state import TuningState
 from app.tuning.tune_panel import RunLayer
-from app.web.context import AppContext, ServeConfig
+from app.web.context import AppContext, ClientView, ServeConfig
 from sessions.store import RunStatus, Store
 from sessions.store.types import gt_of
 from sessions.synthetic import write_scenario
@@ -84,7 +85,7 @@ def _check_is(ctx: AppContext, name: str) -> None:
             for i in (0, n - 1):
                 rec = next((r for r in cur.records if r.index == i), None) if cur is not None else None
                 want_box = [] if rec is None or rec.box_xywh is None else [tuple(rec.box_xywh)]
-                assert [tuple(b.box) for b in layer.boxes(None, i)] == want_box  # type: ignore[arg-type]
+                assert [tuple(b.box) for b in layer.boxes(SimpleNamespace(ctx=ctx), i)] == want_box  # type: ignore[arg-type]
     cur = st.current
     assert cur is None or cur.run.n_frames <= n
 
@@ -121,3 +122,53 @@ def test_random_session_switches_never_mix_sessions(ctx, seed):
             if info.status is RunStatus.FINISHED:
                 assert info.n_frames == LENGTHS[name][0] - info.start_frame, (name, info)
                 assert tuple(info.init_box) in started[name], (name, info.init_box, started[name])
+
+
+class _Scene:
+    def __init__(self) -> None:
+        self.images = 0
+
+    def set_background_image(self, _image, **_kwargs) -> None:
+        self.images += 1
+
+
+class _Client:
+    def __init__(self, client_id: int) -> None:
+        self.client_id = client_id
+        self.scene = _Scene()
+        self.notes: list[tuple] = []
+
+    def add_notification(self, *args, **_kwargs):
+        self.notes.append(args)
+        return SimpleNamespace(remove=lambda: None)
+
+
+def test_each_tab_has_its_own_session_and_cursor(ctx):
+    """Issue #19 bug 2: opening a session in tab A switched tab B too (and left B a stale "Saved" line)."""
+    from app.web.panels import panel_events
+
+    a, b = ClientView(ctx, _Client(1)), ClientView(ctx, _Client(2))  # type: ignore[arg-type]
+    for v in (a, b):
+        ctx.views[v.client.client_id] = v
+        panel_events(v)
+        v.set_canvas(800.0, 400.0)
+    b.goto(17)
+    assert a.ctx.session_name == b.ctx.session_name == "short"
+    a.ctx.open_session("long")
+    assert (a.ctx.session_name, a.ctx.n_frames, a.index) == ("long", 42, 0)
+    assert (b.ctx.session_name, b.ctx.n_frames, b.index) == ("short", 30, 17)  # B did not move
+    assert b.ctx.gt is ctx.sessions["short"].gt and a.ctx.gt is ctx.sessions["long"].gt
+    assert a.ctx.tuning.target is not b.ctx.tuning.target  # each session its own runs
+    # A's edit on its session redraws A, not B (B's frame shows another session's frame numbers).
+    shown_b = b.client.scene.images
+    a.ctx.gt.set_absent(5, a.author)
+    a.ctx.annotations_written(a)
+    assert b.client.scene.images == shown_b
+    # A new tab opens the session opened last; a session no tab has open is closed.
+    c = ClientView(ctx, _Client(3))  # type: ignore[arg-type]
+    assert c.ctx.session_name == "long"
+    b.ctx.open_session("mid")
+    assert set(ctx.sessions) == {"long", "mid"}
+    for v in (a, b, c):
+        ctx.views.pop(v.client.client_id, None)
+        v.close()

@@ -8,7 +8,7 @@
   no server-side handler that edits runs for a viewer's connection; hiding widgets would not be
   enough, since a client can send any message.
 * Presenter mode (on when a viewer token is configured): an editor's cursor move moves every
-  viewer's cursor.
+  viewer's cursor, and the session an editor opens opens in every viewer's tab.
 """
 
 from __future__ import annotations
@@ -72,6 +72,17 @@ def install(ctx: AppContext, server: Any) -> None:
                 v.goto(src.index)
 
     ctx.bus.subscribe(Topic.FRAME_CHANGED, follow)
+
+    def follow_session(ev: Event) -> None:
+        # Presenter mode is the one place where one tab's session moves other tabs: the viewers'.
+        src = ev.view
+        if src is None or not ctx.presenter_mode or src.is_viewer:
+            return
+        for v in list(ctx.views.values()):
+            if v is not src and v.is_viewer and v.ctx.session_name != ev.data:
+                v.ctx.open_session(ev.data)
+
+    ctx.bus.subscribe(Topic.SESSION_CHANGED, follow_session)
 
 
 def for_editors(view: ClientView, title: str | None = None) -> Callable[[F], F]:

@@ -18,31 +18,33 @@ from app.tuning.access import add_arguments, create_server
 from app.tuning.feedback_panel import FeedbackPanel
 from app.tuning.state import TuningEvent, TuningState
 from app.tuning.tune_panel import RunLayer, TunePanel
-from app.web.context import AppContext, Event, PanelSpec, Topic, register_panel
+from app.web.context import AppContext, Event, PanelSpec, SessionState, Topic, register_panel
 
 __all__ = ["FeedbackPanel", "TunePanel", "add_arguments", "create_server", "on_server"]
 
 
 def on_server(ctx: AppContext, server: Any) -> None:
     access.install(ctx, server)
-    state = TuningState(ctx)
-    ctx.on_close(state.close)
-    ctx.tuning = state
-    ctx.add_overlay(RunLayer(state, pinned=True))
-    ctx.add_overlay(RunLayer(state, pinned=False))
 
-    def on_session(_: Event) -> None:
-        state.reset_for_session()
+    def make(session: SessionState) -> TuningState:
+        """The tuning state of one open session (closed with it), shared by the tabs on it."""
+        state = TuningState(session)
 
-    ctx.bus.subscribe(Topic.SESSION_CHANGED, on_session)
+        def redraw(kind: TuningEvent) -> None:
+            # PROGRESS too: the output box appears on the frames as they are computed.
+            if kind in (TuningEvent.PROGRESS, TuningEvent.RUN, TuningEvent.PIN, TuningEvent.SESSION):
+                for view in list(ctx.views.values()):
+                    if view.ctx.state is session:
+                        view.request_redraw()
+                ctx.bus.publish(Event(Topic.RUN_UPDATED, data=kind))
 
-    def redraw(kind: TuningEvent) -> None:
-        # PROGRESS too: the output box appears on the frames as they are computed.
-        if kind in (TuningEvent.PROGRESS, TuningEvent.RUN, TuningEvent.PIN, TuningEvent.SESSION):
-            ctx.redraw_all()
-            ctx.bus.publish(Event(Topic.RUN_UPDATED, data=kind))
+        state.listen(redraw)
+        return state
 
-    state.listen(redraw)
+    ctx.tuning_factory = make
+    # The run layers find the state of each tab's own session.
+    ctx.add_overlay(RunLayer(None, pinned=True))
+    ctx.add_overlay(RunLayer(None, pinned=False))
 
 
 register_panel(PanelSpec("tune", "Tune", 50, TunePanel, viewer_safe=True))

@@ -29,13 +29,16 @@ COLOUR_RUN_A = (240, 200, 40)  # BGR: light blue
 class RunLayer:
     """Boxes of the current run (B) or the pinned run (A) on every tab."""
 
-    def __init__(self, state: TuningState, *, pinned: bool) -> None:
-        self.state = state
+    def __init__(self, state: TuningState | None, *, pinned: bool) -> None:
+        self.state = state  # None: the state of the tab's own session
         self.pinned = pinned
         self.name = "run-A" if pinned else "run-B"
 
     def boxes(self, view: ClientView, index: int) -> list[BoxDraw]:
-        rv = self.state.pinned if self.pinned else self.state.current
+        st = self.state if self.state is not None else view.ctx.tuning
+        if st is None:
+            return []
+        rv = st.pinned if self.pinned else st.current
         if rv is None or not rv.records:
             return []
         k = index - rv.records[0].index
@@ -44,7 +47,7 @@ class RunLayer:
         box = rv.records[k].box_xywh
         if box is None:
             return []
-        tag = "A" if self.pinned else ("B" if self.state.pinned is not None else "")
+        tag = "A" if self.pinned else ("B" if st.pinned is not None else "")
         label = f"{tag} {rv.run.request.tracker}".strip()
         return [BoxDraw(BoxXYWH(*box), COLOUR_RUN_A if self.pinned else COLOUR_RUN_B, label, dashed=self.pinned)]
 

@@ -99,9 +99,55 @@ class ServeConfig:
     max_upload_mb: float = DEFAULT_MAX_UPLOAD_MB
 
 
+class SessionState:
+    """One open session: its sequence (read in place), frames, GT editor and tuning state.
+
+    Shared by the tabs that have the session open (and kept by the server while any does); every
+    cache of a session hangs off this object, so nothing one session holds can be read as
+    another's. It has the session attributes of a context (``session_name``, ``sequence``, ``frames``,
+    ``decoded``, ``gt``, ``n_frames``, ``store``), which is what :class:`~app.tuning.state.TuningState` reads.
+    """
+
+    def __init__(self, store: Store, name: str) -> None:
+        report = store.verify_sequence(name)  # decodes a few frames
+        self.store = store
+        self.session_name = name
+        self.sequence: Sequence = store.open_sequence(name)  # refuses a changed frame count or size
+        self.decoded = FrameCache(self.sequence)  # the session's frames as the tuning runs decode them
+        self.frames = DisplayCache(self.sequence, enhance=enhance_function(), decoded=self.decoded.decoded)
+        self.gt: Annotator = store.annotator(name)
+        self.gt.refresh()
+        # What differs between the session's sequence folder and its stored fingerprint (pixels changed
+        # at the same size: the store refuses a changed frame count or size outright), one line each.
+        self.sequence_problems: tuple[str, ...] = () if report.ok else report.problems
+        self.tuning: TuningState | None = None  # made on first use (AppContext.tuning_factory)
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.sequence)
+
+    @property
+    def fps(self) -> float:
+        return float(self.sequence.fps)
+
+    def close(self) -> None:
+        if self.tuning is not None:
+            self.tuning.close()
+        self.frames.close()
+
+
+# What a context says about its session, read from its SessionState (None/0/() with no session).
+_SESSION_ATTRS = {"session_name": None, "sequence": None, "frames": None, "decoded": None, "gt": None,
+                  "sequence_problems": ()}
+
+
 class AppContext:
-    """Everything shared by the tabs of one server. The current session is server-wide: switching it
-    (from any tab) moves every tab to the new session."""
+    """Everything shared by the tabs of one server: the store, the event bus, the open sessions.
+
+    Each tab has its own open session (``view.ctx`` is the tab's :class:`TabContext`, whose
+    ``gt``/``frames``/``sequence``/``open_session`` are that tab's); the server's own ``session_name``
+    & co. are the session a new tab opens (the one opened last), which is also what start-up opens.
+    """
 
     def __init__(self, config: ServeConfig, store: Store) -> None:
         self.config = config
@@ -113,38 +159,74 @@ class AppContext:
         # Set by the extensions' on_server hooks: access (app/tuning/access.py) and tuning
         # (app/tuning/extension.py). Without them every tab is an editor and there is no Tune tab state.
         self.client_is_viewer: Callable[[viser.ClientHandle], bool] = lambda _client: False
-        self.presenter_mode = False  # viewers' cursors follow the editors'
-        self.tuning: TuningState | None = None
-        self.session_name: str | None = None
-        self.sequence: Sequence | None = None
-        self.frames: DisplayCache | None = None  # what the tabs draw, around their cursors
-        self.decoded: FrameCache | None = None  # the session's frames as the tuning runs decode them
-        self.gt: Annotator | None = None
-        # What differs between the session's sequence folder and its stored fingerprint (pixels changed
-        # at the same size: the store refuses a changed frame count or size outright), one line each.
-        self.sequence_problems: tuple[str, ...] = ()
+        self.presenter_mode = False  # viewers' cursors (and sessions) follow the editors'
+        # Builds a session's tuning state on first use (app/tuning/extension.py).
+        self.tuning_factory: Callable[[SessionState], TuningState] | None = None
+        self._tuning: TuningState | None = None  # set directly (tests): the state every session uses
+        self.sessions: dict[str, SessionState] = {}
+        self.current: SessionState | None = None  # what a new tab opens
         self._lock = threading.RLock()
         self._poll_stop = threading.Event()
         self._poller: threading.Thread | None = None
         self._closers: list[Callable[[], None]] = []
 
-    # -- session ------------------------------------------------------------------------------
-    def open_session(self, name: str) -> None:
-        """Make ``name`` the current session (reads its sequence in place) and tell every tab."""
-        report = self.store.verify_sequence(name)  # decodes a few frames: outside the lock tabs draw under
+    def __getattr__(self, name: str) -> Any:
+        # Only reached for attributes not set in __init__: the session ones, read from ``current``.
+        if name in _SESSION_ATTRS:
+            cur = self.__dict__.get("current")
+            return getattr(cur, name) if cur is not None else _SESSION_ATTRS[name]
+        raise AttributeError(name)
+
+    # -- sessions -----------------------------------------------------------------------------
+    def session(self, name: str, *, recheck: bool = False) -> SessionState:
+        """The open session ``name`` (opened now if no tab has it), shared by every tab on it;
+        ``recheck``: if it was open, compare its folder with the stored fingerprint again."""
         with self._lock:
-            sequence = self.store.open_sequence(name)  # refuses a sequence whose frame count or size changed
-            decoded = FrameCache(sequence)
-            frames = DisplayCache(sequence, enhance=enhance_function(), decoded=decoded.decoded)
-            gt = self.store.annotator(name)
-            gt.refresh()
-            old = self.frames
-            self.session_name, self.sequence, self.frames, self.gt = name, sequence, frames, gt
-            self.decoded = decoded
-            self.sequence_problems = () if report.ok else report.problems
-            if old is not None:
-                old.close()
+            st = self.sessions.get(name)
+        if st is not None:
+            if recheck:
+                report = self.store.verify_sequence(name)
+                st.sequence_problems = () if report.ok else report.problems
+            return st
+        fresh = SessionState(self.store, name)  # reads frames: outside the lock tabs draw under
+        with self._lock:
+            st = self.sessions.setdefault(name, fresh)
+        if st is not fresh:
+            fresh.close()
+        return st
+
+    def open_session(self, name: str) -> None:
+        """Make ``name`` the session new tabs open (start-up, tests); open tabs keep theirs."""
+        st = self.session(name, recheck=True)
+        with self._lock:
+            self.current = st
+        self.release_unused()
         self.bus.publish(Event(Topic.SESSION_CHANGED, data=name))
+
+    def release_unused(self) -> None:
+        """Close the sessions no tab has open (and that new tabs would not open)."""
+        with self._lock:
+            used = {v.ctx.session_name for v in self.views.values()} | {self.session_name}
+            gone = [self.sessions.pop(n) for n in list(self.sessions) if n not in used]
+        for st in gone:
+            st.close()
+
+    def tuning_of(self, st: SessionState | None) -> TuningState | None:
+        if self._tuning is not None or st is None or self.tuning_factory is None:
+            return self._tuning
+        with self._lock:
+            if st.tuning is None:
+                st.tuning = self.tuning_factory(st)
+            return st.tuning
+
+    @property
+    def tuning(self) -> TuningState | None:
+        """The tuning state of the session new tabs open (a tab's own is ``view.ctx.tuning``)."""
+        return self.tuning_of(self.current)
+
+    @tuning.setter
+    def tuning(self, state: TuningState | None) -> None:
+        self._tuning = state
 
     @property
     def n_frames(self) -> int:
@@ -184,17 +266,22 @@ class AppContext:
         self._poller.start()
 
     def check_revision(self, origin: ClientView | None = None) -> bool:
-        gt = self.gt
-        if gt is not None and gt.refresh():
-            self.bus.publish(Event(Topic.ANNOTATION_CHANGED, view=origin, data=gt.revision))
-            return True
-        return False
+        """Reload every open session whose store revision moved; ANNOTATION_CHANGED for each
+        (``data``: the session's name and revision)."""
+        moved = False
+        for st in list(self.sessions.values()):
+            if st.gt.refresh():
+                self.bus.publish(Event(Topic.ANNOTATION_CHANGED, view=origin, data=(st.session_name, st.gt.revision)))
+                moved = True
+        return moved
 
-    def annotations_written(self, origin: ClientView | None) -> None:
-        """Called after this process wrote to the store: every tab updates now, not at the next poll."""
-        gt = self.gt
-        if gt is not None:
-            self.bus.publish(Event(Topic.ANNOTATION_CHANGED, view=origin, data=gt.revision))
+    def annotations_written(self, origin: ClientView | None, session: str | None = None) -> None:
+        """Called after this process wrote to ``session`` (default: the tab's, else the server's):
+        every tab on it updates now, not at the next poll."""
+        name = session or (origin.ctx.session_name if origin is not None else self.session_name)
+        st = self.sessions.get(name) if name is not None else None
+        if st is not None:
+            self.bus.publish(Event(Topic.ANNOTATION_CHANGED, view=origin, data=(name, st.gt.revision)))
 
     def on_close(self, fn: Callable[[], None]) -> None:
         """Run ``fn`` when the server stops (extensions stop their threads; newest first)."""
@@ -207,8 +294,75 @@ class AppContext:
             except Exception:  # noqa: BLE001 - one failing closer must not keep the others from running
                 traceback.print_exc()
         self._poll_stop.set()
-        if self.frames is not None:
-            self.frames.close()
+        with self._lock:
+            gone, self.sessions = list(self.sessions.values()), {}
+        for st in gone:
+            st.close()
+
+
+class TabContext:
+    """``view.ctx`` of one tab: the server's :class:`AppContext`, but with the tab's own open session.
+
+    ``session_name``, ``sequence``, ``frames``, ``decoded``, ``gt``, ``sequence_problems``, ``n_frames``,
+    ``fps`` and ``tuning`` are this tab's session's; :meth:`open_session` switches this tab only.
+    Everything else (store, bus, views, overlays, config, ...) is the server's, reads and writes alike.
+    """
+
+    _OWN = ("_server", "_view", "_session")
+
+    def __init__(self, server: AppContext, view: ClientView) -> None:
+        object.__setattr__(self, "_server", server)
+        object.__setattr__(self, "_view", view)
+        object.__setattr__(self, "_session", server.current)
+
+    @property
+    def server(self) -> AppContext:
+        return self._server
+
+    @property
+    def state(self) -> SessionState | None:
+        return self._session
+
+    def __getattr__(self, name: str) -> Any:
+        if name in _SESSION_ATTRS:
+            st = self._session
+            return getattr(st, name) if st is not None else _SESSION_ATTRS[name]
+        return getattr(self._server, name)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name in _SESSION_ATTRS:
+            raise AttributeError(f"{name} is the tab's session's; open another session instead")
+        setattr(self._server, name, value)
+
+    @property
+    def n_frames(self) -> int:
+        return self._session.n_frames if self._session is not None else 0
+
+    @property
+    def fps(self) -> float:
+        return self._session.fps if self._session is not None else 30.0
+
+    @property
+    def tuning(self) -> Any:
+        from app.tuning.state import TabTuning
+
+        return TabTuning.of(self)
+
+    def tuning_state(self) -> TuningState | None:
+        """The tuning state of this tab's session (what :attr:`tuning` forwards to)."""
+        return self._server.tuning_of(self._session)
+
+    def open_session(self, name: str) -> None:
+        """Open ``name`` in this tab only (other tabs keep theirs); it becomes the one new tabs open."""
+        st = self._server.session(name, recheck=True)
+        object.__setattr__(self, "_session", st)
+        with self._server._lock:
+            self._server.current = st
+        self._server.release_unused()
+        handle = self._view.__dict__.get("_tab_tuning")
+        if handle is not None:
+            handle.switched()
+        self._server.bus.publish(Event(Topic.SESSION_CHANGED, view=self._view, data=name))
 
 
 class Panel:
@@ -292,8 +446,9 @@ class GTLayer:
 class ClientView:
     """One tab: its own frame cursor, view options and canvas mapping; composes and sends frames."""
 
-    def __init__(self, ctx: AppContext, client: viser.ClientHandle) -> None:
-        self.ctx = ctx
+    def __init__(self, ctx: AppContext | TabContext, client: viser.ClientHandle) -> None:
+        server = ctx.server if isinstance(ctx, TabContext) else ctx
+        self.ctx = TabContext(server, self)  # the tab's own session; the rest is the server's
         self.client = client
         self.author = f"tab-{client.client_id}"
         self.is_viewer = ctx.client_is_viewer(client)  # watch-only: fixed at the handshake
@@ -534,6 +689,13 @@ class ClientView:
             self._notify_cv.notify()
         for unsub in self._unsubs:
             unsub()
+        handle = self.__dict__.get("_tab_tuning")
+        if handle is not None:
+            handle.close()
+        try:
+            self.ctx.release_unused()  # the session this tab had open, if no other tab has
+        except Exception:  # noqa: BLE001
+            traceback.print_exc()
         for p in self.panels:
             try:
                 p.close()

@@ -45,11 +45,18 @@ def panel_events(view: ClientView) -> None:
                 p.on_frame()
 
     def annotations(ev: Event) -> None:
+        # Edits of another session (another tab's) are not this tab's business.
+        name = ev.data[0] if isinstance(ev.data, tuple) else None
+        if name is not None and name != view.ctx.session_name:
+            return
         for p in view.panels:
             p.on_annotations()
         view.request_redraw()
 
     def session(ev: Event) -> None:
+        # Only this tab's own switch moves it (issue #19 bug 2: one tab's Open moved every tab).
+        if ev.view is not view:
+            return
         view.index = 0
         for p in view.panels:
             p.on_session()

@@ -44,6 +44,9 @@ def test_sequence_flag_and_zip_upload(browser, start_server, tmp_path, artifacts
         assert "session 'walk'" in srv.output[0]
         tab = Tab(browser, srv.url)
         assert tab.status_text().startswith("walk — frame 0 / 11")
+        # A second tab keeps its own session and cursor while the first one opens others (issue #19 bug 2).
+        other = Tab(browser, srv.url)
+        other.goto_frame(5)
         tab.page.get_by_role("tab", name="Session").click()
         tab.page.get_by_text("New session").click()
         tab.settle(tab.page.get_by_text("Export ground truth").first, "the New session folder open")
@@ -64,6 +67,7 @@ def test_sequence_flag_and_zip_upload(browser, start_server, tmp_path, artifacts
             assert sorted(x.name for x in s.list_sessions()) == ["hop", "walk"]
             assert s.get_annotation("hop", 2).box == BoxXYWH(62, 50, 40, 30)
         tab.shot(artifacts, "13-uploaded-session")
+        assert other.status_text().startswith("walk — frame 5 / 11")
         # A session without the dataset's GT: two drawn keyframes, the frames between interpolated.
         tab.page.get_by_role("tab", name="Session").click()
         tab.field("Name").fill("fresh")
@@ -92,7 +96,7 @@ def test_sequence_flag_and_zip_upload(browser, start_server, tmp_path, artifacts
         tab.shot(artifacts, "14-interpolated")
         # A synthetic scenario, then back to an existing session picked from the list.
         tab.page.get_by_role("tab", name="Session").click()
-        tab.field("Name").fill("")
+        assert tab.field("Name").input_value() == ""  # not the last session's name again (bug 8)
         tab.page.get_by_text("Start from dataset GT", exact=True).click()  # tick again (unticked for "fresh")
         frames = tab.field("Frames")  # the Session tab's (Propagate has a "Frames" field too)
         frames.fill("30")
@@ -108,6 +112,8 @@ def test_sequence_flag_and_zip_upload(browser, start_server, tmp_path, artifacts
         tab.click_button("Open session")
         wait_for(lambda: tab.status_text().startswith("walk — frame 0 / 11"), "the picked session opens",
                  timeout_s=30)
+        assert other.status_text().startswith("walk — frame 5 / 11")  # never moved by the other tab
+        other.close()
         tab.close()
     finally:
         srv.stop()
