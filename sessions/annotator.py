@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import dataclasses
 import threading
-from collections.abc import Iterable
+from collections.abc import Collection, Iterable
 from typing import TYPE_CHECKING, Protocol
 
-from sessions.store.types import Annotation, Label, Origin, UndoState
+from sessions.store.types import Annotation, Edit, EditKind, Label, Origin, UndoState
 from tracker.types import BoxXYWH
 
 if TYPE_CHECKING:
@@ -175,21 +175,144 @@ class Annotator:
         return self._commit({f: _constant(lab) for f, lab in labels.items()}, f"accept {tracker} frames {lo}-{hi}",
                             author)
 
-    def undo(self, author: str) -> bool:
-        """Undo the session's most recent edit (whoever made it); False if there is none."""
-        with self._lock:
-            edit = self.store.undo(self.session, author=author)
-            self.refresh()
-            return edit is not None
+    def undo(self, author: str, *, others: Collection[str] = ()) -> Edit | None:
+        """Undo an edit; the history entry written (its ``frames`` are what changed), or None if none.
 
-    def redo(self, author: str) -> bool:
+        Without ``others`` (the CLI): the session's most recent edit, whoever made it. With ``others``
+        (the authors of the other tabs open on the session): ``author``'s own most recent edit, or
+        one by an author not in ``others`` (a script, a closed tab); never another open tab's. When
+        such an edit is not the session's newest, it is taken back by a new edit that restores its
+        frames, refused (ValueError naming the frame and who) if a later edit changed one of them.
+        """
         with self._lock:
-            edit = self.store.redo(self.session, author=author)
-            self.refresh()
-            return edit is not None
+            try:
+                if not others:
+                    return self.store.undo(self.session, author=author)
+                top = self.store.undo_state(self.session).undo
+                if top is None:
+                    return None
+                if _mine(top, author, others) and not _compensating(top):
+                    return self.store.undo(self.session, author=author)
+                target, later = self._own_latest(author, others)
+                if target is None:
+                    return None
+                return self._revert(target, later, author, f"{UNDO_PREFIX}{target.id}: {target.description}", "undo")
+            finally:
+                self.refresh()
+
+    def redo(self, author: str, *, others: Collection[str] = ()) -> Edit | None:
+        """Redo what :meth:`undo` took back: the store's redo (if that edit is ``author``'s, or ``others``
+        is empty), else ``author``'s latest undo-by-restoring, reverted; None if there is nothing."""
+        with self._lock:
+            try:
+                state = self.store.undo_state(self.session)
+                if state.redo is not None and (not others or _mine(state.redo, author, others)):
+                    return self.store.redo(self.session, author=author)
+                if not others:
+                    return None
+                entries = self.store.history(self.session, limit=_SCAN, with_changes=True)
+                undone = _undone_ids(entries)
+                for i, e in enumerate(entries):
+                    target = _target_of(e, UNDO_PREFIX)
+                    if target is not None and e.author == author and target in undone:
+                        desc = e.description.split(": ", 1)[-1]
+                        return self._revert(e, entries[:i], author, f"{REDO_PREFIX}{target}: {desc}", "redo")
+                return None
+            finally:
+                self.refresh()
+
+    def next_undo(self, author: str, *, others: Collection[str] = ()) -> Edit | None:
+        """The edit :meth:`undo` would take back (without its frame changes), or None."""
+        top = self.store.undo_state(self.session).undo
+        if top is None or not others or (_mine(top, author, others) and not _compensating(top)):
+            return top
+        return self._own_latest(author, others, with_changes=False)[0]
+
+    def _own_latest(self, author: str, others: Collection[str], *,
+                    with_changes: bool = True) -> tuple[Edit | None, list[Edit]]:
+        """``author``'s most recent edit still in effect (or an unowned one), and the entries after it."""
+        entries = self.store.history(self.session, limit=_SCAN, with_changes=with_changes)
+        undone = _undone_ids(entries)
+        for i, e in enumerate(entries):
+            if e.kind is not EditKind.EDIT or e.id in undone:
+                continue
+            if _compensating(e):
+                continue  # an undo is taken back by redo; a redo's edit is undone through its original
+            if _mine(e, author, others):
+                return e, entries[:i]
+        return None, []
+
+    def _revert(self, edit: Edit, later: list[Edit], author: str, description: str, verb: str) -> Edit | None:
+        """A new edit putting ``edit``'s frames back as they were before it; refused (ValueError naming
+        the frame and who) if an entry in ``later`` by someone else changed one of them since."""
+        frames = _set_frames(edit)
+        for e in reversed(later):
+            hit = sorted(frames & _set_frames(e))
+            if hit and e.author != author:
+                raise ValueError(f"cannot {verb} {edit.description!r}: frame {hit[0]} was changed since by "
+                                 f"{e.author or 'someone else'} ({e.description})")
+        # Through annotate: the interpolation around the restored keyframes is worked out again (a
+        # span another tab's later keyframe made from this edit's box is cleared with it).
+        makers = {c.frame: _constant(c.before.label) if c.before is not None else _cleared for c in edit.changes}
+        return self.store.annotate(self.session, makers, author=author, description=description)
 
     def undo_state(self) -> UndoState:
         return self.store.undo_state(self.session)
+
+
+# Descriptions of the edits that take back (or redo) an edit that was not the session's newest.
+UNDO_PREFIX = "undo of #"
+REDO_PREFIX = "redo of #"
+_SCAN = 500  # history entries looked through for a tab's own latest edit
+
+
+def _mine(edit: Edit, author: str, others: Collection[str]) -> bool:
+    """Whether ``author`` may undo ``edit``: theirs, or by nobody who has a tab open (``others``)."""
+    return edit.author == author or edit.author not in others
+
+
+def _target_of(edit: Edit, prefix: str) -> int | None:
+    """The edit id an "undo of #N: ..." / "redo of #N: ..." edit names, else None."""
+    if edit.kind is not EditKind.EDIT or not edit.description.startswith(prefix):
+        return None
+    head = edit.description[len(prefix):].split(":", 1)[0]
+    return int(head) if head.isdigit() else None
+
+
+def _set_frames(edit: Edit) -> set[int]:
+    """The frames an edit set itself (not the interpolated boxes that follow its keyframes, which the
+    revert's own interpolation works out again)."""
+    return {c.frame for c in edit.changes
+            if not (c.after is not None and c.after.origin is Origin.INTERPOLATED)
+            and not (c.after is None and c.before is not None and c.before.origin is Origin.INTERPOLATED)}
+
+
+def _compensating(edit: Edit) -> bool:
+    """An "undo of #N" / "redo of #N" edit (see :meth:`Annotator.undo`)."""
+    return _target_of(edit, UNDO_PREFIX) is not None or _target_of(edit, REDO_PREFIX) is not None
+
+
+def _undone_ids(entries: list[Edit]) -> set[int]:
+    """Edits no longer in effect: undone by the store (latest UNDO/REDO entry of each decides) or by
+    an "undo of #N" edit that no "redo of #N" followed (``entries`` newest first)."""
+    out: set[int] = set()
+    seen: set[int] = set()
+    for e in entries:
+        if e.kind in (EditKind.UNDO, EditKind.REDO) and e.target is not None and e.target not in seen:
+            seen.add(e.target)
+            if e.kind is EditKind.UNDO:
+                out.add(e.target)
+        for prefix, undone in ((UNDO_PREFIX, True), (REDO_PREFIX, False)):
+            t = _target_of(e, prefix)
+            if t is not None and t not in seen:
+                seen.add(t)
+                if undone:
+                    out.add(t)
+    return out
+
+
+def _cleared(_cur: Annotation | None) -> None:
+    return None
 
 
 def _constant(label: Label) -> FrameMaker:

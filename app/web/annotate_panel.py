@@ -84,9 +84,20 @@ class AnnotatePanel(Panel):
         self.on_frame()
         self.show_undo_state()
 
+    def others(self) -> set[str]:
+        """Authors of the other tabs open on this tab's session: their edits are theirs to undo."""
+        v = self.view
+        return {o.author for o in list(v.ctx.views.values())
+                if o is not v and o.ctx.session_name == v.ctx.session_name}
+
     def show_undo_state(self) -> None:
         gt = self.view.ctx.gt
-        self.undo_info.content = undo_text(gt.undo_state()) if gt is not None else ""
+        if gt is None:
+            self.undo_info.content = ""
+            return
+        others = self.others()
+        self.undo_info.content = undo_text(gt.undo_state(), gt.next_undo(self.view.author, others=others),
+                                           self.view.author, others)
 
     def _apply_fields(self, frame: int, box: BoxXYWH) -> None:
         """Write the fields' box to the frame they were typed on (even if the cursor moved since)."""
@@ -165,16 +176,22 @@ class AnnotatePanel(Panel):
         self._wrote(f"· deleted {self.view.index}")
 
     def undo(self) -> None:
-        if not self._gt().undo(self.view.author):
-            self.view.notify("Nothing to undo")
-            return
-        self._wrote("· undone")
+        self._step(self._gt().undo(self.view.author, others=self.others()), "Undone", "undo")
 
     def redo(self) -> None:
-        if not self._gt().redo(self.view.author):
-            self.view.notify("Nothing to redo")
+        self._step(self._gt().redo(self.view.author, others=self.others()), "Redone", "redo")
+
+    def _step(self, entry, title: str, verb: str) -> None:
+        """After an undo/redo: say what it changed, and go to (the first of) the frames it changed."""
+        if entry is None:
+            self.view.notify(f"Nothing of yours to {verb}", "edits of the other tabs open on this session are theirs")
             return
-        self._wrote("· redone")
+        frames = sorted(entry.frames)
+        what = entry.description.split(": ", 1)[-1]
+        self._wrote(f"· {verb}: {what}")
+        self.view.notify(title, f"{what} ({_frames_text(frames)})")
+        if frames and self.view.index not in frames:
+            self.view.goto(frames[0])
 
     # -- sync -------------------------------------------------------------------------------
     def on_frame(self) -> None:
@@ -200,12 +217,30 @@ class AnnotatePanel(Panel):
         self.show_undo_state()
 
 
-def undo_text(state: UndoState) -> str:
-    """'Undo: <description> by <author>' (and the redo) — the history is the session's, not the tab's."""
+def _frames_text(frames: list[int]) -> str:
+    if not frames:
+        return "no frame"
+    if len(frames) == 1:
+        return f"frame {frames[0]}"
+    return f"frames {frames[0]}–{frames[-1]}" if frames[-1] - frames[0] + 1 == len(frames) else \
+        f"{len(frames)} frames from {frames[0]}"
+
+
+def undo_text(state: UndoState, mine=None, author: str | None = None,
+              others: set[str] | frozenset[str] = frozenset()) -> str:
+    """What Undo would take back in this tab ('Undo: <description> by <author>') and the redo; the
+    session's last edit is named as another tab's when it is (it is never undone from here).
+    Without ``author``: the session's linear history."""
     def who(edit) -> str:
         return f"{edit.description} by {edit.author or 'unknown'}"
 
-    parts = [f"Undo: {who(state.undo)}" if state.undo is not None else "Nothing to undo"]
-    if state.redo is not None:
+    if author is None:
+        mine = state.undo
+    parts = [f"Undo: {who(mine)}" if mine is not None else
+             ("Nothing to undo" if author is None else "Nothing of yours to undo")]
+    top = state.undo
+    if top is not None and top.author in others and (mine is None or top.id != mine.id):
+        parts.append(f"Last edit: {who(top)} (another tab's)")
+    if state.redo is not None and (author is None or state.redo.author not in others):
         parts.append(f"Redo: {who(state.redo)}")
     return "  \n".join(parts)
