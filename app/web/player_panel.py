@@ -12,6 +12,9 @@ from app.web.context import ClientView, Panel
 from sessions.store.types import Origin
 from tracker.types import BoxXYWH
 
+NO_EDITS = "*No edits in this tab yet*"
+
+
 def _fmt_box(box: BoxXYWH) -> str:
     return f"{box.x:.0f}, {box.y:.0f}, {box.w:.0f}×{box.h:.0f}"
 
@@ -26,7 +29,8 @@ class PlayerPanel(Panel):
         self._last_toggle = 0.0
         self._play_thread: threading.Thread | None = None
         self.status = gui.add_markdown("")
-        self.saved = gui.add_markdown("")
+        # Holds its line from the start (it appearing with the first edit shifted the player down).
+        self.saved = gui.add_markdown(NO_EDITS)
         self.buttons = gui.add_button_group("Step", ("First", "−10", "◀", "▶", "+10", "Last"))
         self.play = gui.add_button("Play", icon=None)
         n = max(view.ctx.n_frames, 1)
@@ -176,6 +180,7 @@ class PlayerPanel(Panel):
             self.saved.content = f"**NOT SAVED**: {text}"
 
     def on_session(self) -> None:
+        self.saved.content = NO_EDITS  # the last session's "Saved … rev N" says nothing about this one
         n = max(self.view.ctx.n_frames, 1)
         self.slider.value = 0
         self.slider.max = n - 1

@@ -113,6 +113,7 @@ class SessionPanel(Panel):
         self.receiver.close()
 
     def _created(self, name: str) -> None:
+        self.name.value = ""  # the next session gets its own name, not this one's again
         self.view.ctx.open_session(name)
         self.view.notify("Session created", name)
 
