@@ -15,8 +15,8 @@ entity                    content
 ``feedback/d_cd`` etc.    d_CD, d_D (px) and s_hist as scalars
 ``feedback/row``          the fired Table 1 row (1–9 paper, 10–18 filled by rule) as a scalar
 ``feedback/log``          the same as text, with the mode and actions (``rr.TextLog``)
-``threshold/*``           λ0, λ1, ε0, δ0, δ1 of the run, at its first and last frame (flat lines,
-                          drawn in the plots of the measures by the default layout, :func:`blueprint`)
+``threshold/*``           the measures' band boundaries (λ0, λ1, ε0, δ0, δ1) of the run, at its first and last
+                          frame (flat lines, drawn in the measures' plots by the default layout, :func:`blueprint`)
 ``metrics/iou``           per-frame IoU against the GT
 ``run``                   static text: tracker, parameters, metrics
 ========================  ====================================================================
@@ -43,7 +43,7 @@ import rerun.blueprint as rrb
 
 from sessions.frames import GTState, Sequence
 from tracker import params as tparams
-from tracker.feedback import FeedbackParams, FeedbackRecord, Report, RowSource
+from tracker.feedback import MEASURES, FeedbackParams, FeedbackRecord, Measure, Report, RowSource
 from tracker.types import BoxXYWH, FrameRecord
 
 APP_ID = "ctrack"
@@ -151,6 +151,21 @@ class JpegFrames:
         return hit
 
 
+def _measure_path(m: Measure) -> str:
+    return "feedback/" + m.field.removesuffix("_px")  # d_cd_px -> feedback/d_cd
+
+
+def _threshold_path(bound: str) -> str:
+    return "threshold/" + bound.removesuffix("_px")  # lambda0_px -> threshold/lambda0
+
+
+def _measure_view(m: Measure) -> rrb.TimeSeriesView:
+    """A measure's plot with its band boundaries: "d_CD (px), λ0, λ1"."""
+    unit = f" ({m.unit})" if m.unit else ""
+    return rrb.TimeSeriesView(name=", ".join([m.name + unit, *m.symbols()]),
+                              contents=["/" + _measure_path(m)] + ["/" + _threshold_path(b) for b in m.bounds])
+
+
 def blueprint(include_depth: bool = False) -> rrb.Blueprint:
     """The viewer's default layout: the frame with its boxes and the text log beside the three
     measures (each with its thresholds), the fired row, IoU and the run's parameters. Given to the
@@ -161,9 +176,7 @@ def blueprint(include_depth: bool = False) -> rrb.Blueprint:
         frames.append(rrb.Spatial2DView(origin="/frame/depth", name="depth"))
     frames.append(rrb.TextLogView(origin="/feedback/log", name="fired row and actions"))
     plots = [
-        rrb.TimeSeriesView(name="d_CD (px), λ0, λ1", contents=["/feedback/d_cd", "/threshold/lambda0", "/threshold/lambda1"]),
-        rrb.TimeSeriesView(name="d_D (px), ε0", contents=["/feedback/d_d", "/threshold/eps0"]),
-        rrb.TimeSeriesView(name="s_hist, δ0, δ1", contents=["/feedback/s_hist", "/threshold/delta0", "/threshold/delta1"]),
+        *(_measure_view(m) for m in MEASURES),
         rrb.TimeSeriesView(name="Table 1 row", contents=["/feedback/row"]),
         rrb.TimeSeriesView(name="IoU with the GT", contents=["/metrics/iou"]),
     ]
@@ -213,10 +226,9 @@ def log_run(
         # At the run's first and last frame: the plot draws a flat line across the run (a static
         # value has no time, so a time-series view would not draw it at all).
         ends = [records[0].index, records[-1].index]
-        for name, value in (("lambda0", fb_params.lambda0_px), ("lambda1", fb_params.lambda1_px),
-                            ("eps0", fb_params.eps0_px), ("delta0", fb_params.delta0),
-                            ("delta1", fb_params.delta1)):
-            _send_scalars(rec, f"threshold/{name}", ends, [float(value)] * 2)
+        for m in MEASURES:
+            for bound, value in zip(m.bounds, m.thresholds(fb_params)):
+                _send_scalars(rec, _threshold_path(bound), ends, [value] * 2)
     bad = next((r.index for r in records if not 0 <= r.index < len(seq)), None)
     if bad is not None:
         raise ValueError(f"{where}: record for frame {bad} outside {seq.path} (0..{len(seq) - 1})")
@@ -245,9 +257,8 @@ def log_run(
         fi = [i for i, _ in fb]
         _send_points(rec, "frame/colour/ct", fi, [d.ct_xy for _, d in fb], "CT", CT_COLOUR)
         _send_points(rec, "frame/colour/vrv", fi, [d.vrv_xy for _, d in fb], "VR-V", VRV_COLOUR)
-        _send_scalars(rec, "feedback/d_cd", fi, [d.d_cd_px for _, d in fb])
-        _send_scalars(rec, "feedback/d_d", fi, [d.d_d_px for _, d in fb])
-        _send_scalars(rec, "feedback/s_hist", fi, [d.s_hist for _, d in fb])
+        for m in MEASURES:
+            _send_scalars(rec, _measure_path(m), fi, [m.value(d) for _, d in fb])
         _send_scalars(rec, "feedback/row", fi, [float(d.row_id) for _, d in fb])
         rec.send_columns("feedback/log", indexes=_frames(fi), columns=rr.TextLog.columns(
             text=[feedback_text(d) for _, d in fb],

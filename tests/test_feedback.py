@@ -10,10 +10,15 @@ from tracker import registry
 
 from tracker.feedback import (
     ALL_CELLS,
+    BAND_PARAMS,
+    MEASURES,
     PAPER_ROWS,
     POLICY,
     ROWS_BY_ID,
     TRANSITIONS,
+    ROW_CT_AWAY,
+    ROW_STEADY,
+    Actions,
     Cell,
     Event,
     Evidence,
@@ -24,6 +29,8 @@ from tracker.feedback import (
     actions_for,
     cell_of,
     classify_event,
+    decide,
+    decision_inputs,
     holding,
     next_mode,
     next_state,
@@ -300,3 +307,82 @@ def test_holding_matches_the_events_of_the_reinit_hold():
             state = MachineState(mode, since)
             assert holding(state, params) == (classify_event(state, row, agree, params) is Event.HOLDING)
             assert holding(state, params) == (since < 3)
+
+
+# --- decide: each Table 1 row on its own, from hand-made measures (P's bands) -----------------------
+
+TRACKING = MachineState()
+
+
+def _actions(radius: float, *, kalman: bool = False, reset_vrv: bool = False, update: bool) -> Actions:
+    return Actions(radius_factor=radius, candidates_factor=1.0,
+                   alpha_factor=P.alpha_factor if kalman else 1.0, beta_factor=P.beta_factor if kalman else 1.0,
+                   update_classifier=update, reset_vrv=reset_vrv, reinitialise=False, report_target=True)
+
+
+@pytest.mark.parametrize(("row_id", "d_cd", "d_d", "s_hist", "actions"), [
+    (1, 4.0, 3.0, 0.05, _actions(1.0, update=True)),
+    (2, 18.0, 3.0, 0.05, _actions(1.2, kalman=True, update=True)),
+    (3, 55.0, 3.0, 0.05, _actions(1.5, update=False)),
+    (4, 4.0, 40.0, 0.05, _actions(1.2, reset_vrv=True, update=True)),
+    (5, 18.0, 40.0, 0.05, _actions(1.5, kalman=True, reset_vrv=True, update=True)),
+    (7, 4.0, 3.0, 0.3, _actions(1.2, update=True)),
+    (8, 4.0, 3.0, 0.8, _actions(1.5, update=False)),
+])
+def test_decide_each_tracking_row(row_id, d_cd, d_d, s_hist, actions):
+    d = decide(TRACKING, Evidence(d_cd, d_d, s_hist), P)
+    assert d.row.row_id == row_id and d.row.source is RowSource.PAPER
+    assert d.event is Event.NORMAL and d.state == TRACKING
+    assert d.actions == actions
+
+
+@pytest.mark.parametrize(("row_id", "d_cd", "d_d", "s_hist"), [(6, 55.0, 40.0, 0.05), (9, 55.0, 40.0, 0.8)])
+def test_decide_each_reinitialisation_row_loses_the_target(row_id, d_cd, d_d, s_hist):
+    d = decide(TRACKING, Evidence(d_cd, d_d, s_hist), P)
+    assert d.row.row_id == row_id and d.event is Event.FAILURE
+    assert d.state == MachineState(Mode.LOST, 0, 0, 0)
+    assert d.actions == Actions(radius_factor=P.lost_radius_factor, candidates_factor=P.lost_candidates_factor,
+                                alpha_factor=P.lost_alpha_factor, beta_factor=1.0, update_classifier=False,
+                                reset_vrv=False, reinitialise=False, report_target=False)
+
+
+def test_decide_a_reinitialisation_row_not_yet_confirmed_keeps_reporting_without_update():
+    params = dataclasses.replace(P, failure_confirm_frames=2)
+    d = decide(TRACKING, Evidence(55.0, 40.0, 0.05), params)
+    assert d.row.row_id == 6 and d.event is Event.NORMAL and d.state.failure_streak == 1
+    assert d.actions.report_target and not d.actions.update_classifier
+    assert d.actions.radius_factor == params.lost_radius_factor
+
+
+def test_decide_confirmed_recovery_reinitialises():
+    params = dataclasses.replace(P, recover_confirm_frames=1, reinit_hold_frames=0)
+    lost = MachineState(Mode.LOST, frames_since_failure=5)
+    d = decide(lost, Evidence(4.0, 3.0, 0.05, depth_ratio=1.0), params)
+    assert d.event is Event.CONFIRMED and d.state.mode is Mode.TRACKING
+    assert d.actions.reinitialise and d.actions.report_target and not d.actions.update_classifier
+
+
+def test_named_rows_are_their_cells():
+    assert ROW_STEADY.cell == Cell(0, 0, 0) and ROW_STEADY.row_id == 1
+    assert ROW_CT_AWAY.cell == Cell(2, 0, 0) and ROW_CT_AWAY.row_id == 3
+
+
+# --- the measures declared once ------------------------------------------------------------------
+
+def test_measures_are_the_cell_fields_and_their_bounds_are_band_params():
+    assert tuple(m.key for m in MEASURES) == tuple(f.name for f in dataclasses.fields(Cell))
+    assert BAND_PARAMS == ("lambda0_px", "lambda1_px", "eps0_px", "delta0", "delta1")
+    assert [m.symbols() for m in MEASURES] == [("λ0", "λ1"), ("ε0",), ("δ0", "δ1")]
+    assert MEASURES[0].band_labels() == ("d_CD < λ0", "λ0 ≤ d_CD < λ1", "d_CD ≥ λ1")
+    assert MEASURES[1].thresholds(P) == (20.0,)
+    for m in MEASURES:
+        ev = Evidence(**{n.field: None for n in MEASURES})
+        assert m.band(m.value(ev), P) == m.n_bands - 1  # not measured: worst band
+
+
+def test_decision_inputs_see_lambda0_only_while_lost():
+    ev = Evidence(12.0, 3.0, 0.05)  # band 1 for λ0 = 10 and for λ0 = 15
+    wider = dataclasses.replace(P, lambda0_px=15.0)
+    assert decision_inputs(ev, False, P) == (Cell(1, 0, 0), None)
+    assert decision_inputs(ev, False, wider) == (Cell(0, 0, 0), None)
+    assert decision_inputs(ev, True, P)[1] is False and decision_inputs(ev, True, wider)[1] is True

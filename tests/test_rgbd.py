@@ -13,6 +13,7 @@ from sessions.frames import GTState
 from sessions.synthetic import make_scenario
 from tracker import registry
 from tracker.feedback import FeedbackParams, FeedbackRecord, HistReference, Mode, Report
+from tracker import target_depth as td
 from tracker.rgbd import RGBDParams, RGBDTracker, target_depth_hist
 from tracker.types import BoxXYWH, run_sequence
 
@@ -255,7 +256,7 @@ def test_no_probe_around_vrv_while_lost_and_vrv_is_on_a_nearer_surface(glove1_fu
         frames = at_vrv = 0
         for i in range(1, len(seq)):
             probed.clear()
-            z = tracker._depth_smooth
+            z = tracker.state.depth_smooth
             d = tracker.step(seq.load_colour(i), seq.load_depth(i)).detail
             if d.prev_mode is not Mode.TRACKING and d.target_depth_m is not None and d.target_depth_m <= z - gate:
                 frames += 1
@@ -336,24 +337,32 @@ def _scene_tracker(**feedback) -> tuple[RGBDTracker, np.ndarray, np.ndarray]:
     return tracker, colour, depth
 
 
+def _profile(tracker: RGBDTracker, depth: np.ndarray, box: BoxXYWH) -> np.ndarray | None:
+    return td.profile(depth, box, tracker.state.depth_smooth, tracker.params.feedback)
+
+
+def _densest(tracker: RGBDTracker, depth: np.ndarray) -> list[tuple[float, float]]:
+    return td.densest_boxes(depth, tracker.state.depth_smooth, tracker.ct.core.box_size, tracker.params.feedback)
+
+
 def test_depth_profile_leaves_out_an_occluder_in_front_and_needs_enough_target():
     tracker, _, depth = _scene_tracker()
     box = BoxXYWH(55, 35, 50, 50)  # the target plus a rim of wall
-    clear = tracker._profile(depth, box)
+    clear = _profile(tracker, depth, box)
     covered = depth.copy()
     covered[35:85, 85:105] = 0.9  # an occluder 0.6 m nearer over 40 % of the box (a quarter of the target)
     assert clear is not None
-    ignored = tracker._profile(covered, box)
+    ignored = _profile(tracker, covered, box)
     assert ignored is not None
     import cv2
 
     assert cv2.compareHist(clear, ignored, cv2.HISTCMP_BHATTACHARYYA) < 0.15
     counted, _, _ = _scene_tracker(profile_ignore_nearer=False)
-    assert cv2.compareHist(clear, counted._profile(covered, box), cv2.HISTCMP_BHATTACHARYYA) > 0.4
+    assert cv2.compareHist(clear, _profile(counted, covered, box), cv2.HISTCMP_BHATTACHARYYA) > 0.4
     sliver = depth.copy()
     sliver[35:85, 70:105] = 0.9  # 30 of 40 target columns covered: 16 % of the readings left at 1.5 m
-    assert tracker._profile(sliver, box) is None
-    assert _scene_tracker(recover_fill_min=0.1)[0]._profile(sliver, box) is not None
+    assert _profile(tracker, sliver, box) is None
+    assert _profile(_scene_tracker(recover_fill_min=0.1)[0], sliver, box) is not None
 
 
 def test_densest_target_depth_boxes_are_separate_surfaces_densest_first():
@@ -362,13 +371,13 @@ def test_densest_target_depth_boxes_are_separate_surfaces_densest_first():
     scene[40:80, 60:100] = 3.0
     scene[100:160, 150:180] = 1.5  # a hand at the target's depth: 30×60, the densest 40×40 box holds 1200
     scene[20:50, 20:50] = 1.5  # the target half hidden: 30×30 readings
-    peaks = tracker._densest_at_target_depth(scene)
+    peaks = _densest(tracker, scene)
     assert len(peaks) == 2  # a third box would only hold readings of the first two again
     (hx, hy), (tx, ty) = peaks
     assert 150 <= hx <= 180 and 100 <= hy <= 160
     assert 20 <= tx <= 50 and 20 <= ty <= 50
     one, _, _ = _scene_tracker(recover_depth_peaks=1)
-    assert len(one._densest_at_target_depth(scene)) == 1
+    assert len(_densest(one, scene)) == 1
 
 
 def test_box_readings_of_a_large_box_are_a_bounded_regular_sample():

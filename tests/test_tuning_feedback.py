@@ -204,3 +204,16 @@ def test_threshold_lines_follow_params_not_the_run():
 def test_cells_fired():
     s = fv.FeedbackSeries.from_records(scripted([GOOD, MID_CD, GOOD]), 3)
     assert fv.cells_fired(s) == {Cell(0, 0, 0), Cell(1, 0, 0)}
+
+
+def test_a_measure_declared_in_tracker_feedback_shows_up_in_the_view(monkeypatch):
+    # The view names no measure or boundary: one more declared threshold is one more line, from one edit.
+    from tracker import feedback as fbk
+
+    extra = fbk.Measure("cd", "depth_ratio", "z_ratio", "×", ("recover_depth_tol",))
+    monkeypatch.setattr(fbk, "MEASURES", (*fbk.MEASURES, extra))
+    s = fv.FeedbackSeries.from_records(scripted([GOOD, MID_CD]), 2)
+    plots = fv.threshold_lines(s, P)
+    assert [p.title for p in plots] == ["d_CD", "d_D", "s_hist", "z_ratio"]
+    assert plots[-1].unit == "×" and plots[-1].thresholds == (("recover_depth_tol", P.recover_depth_tol),)
+    assert s.measures["depth_ratio"].shape == (2,)

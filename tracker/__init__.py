@@ -2,7 +2,14 @@
 VR-V depth tracker and the paper's Table 1 feedback strategy fusing them (Pan, Shi, Guo, Sensors
 2015, 15(4), 8232-8252).
 
-This package imports only numpy, OpenCV and filterpy and never touches files, a UI or storage.
+This package imports only numpy, OpenCV, filterpy and numba (CT's kernels) and never touches files,
+a UI or storage. Where things are:
+
+* the trackers: ``ct``, ``ct_kalman``, ``vrv``, ``mil``, ``static``, and ``rgbd`` (the paper's
+  composition; its per-frame step is ``RGBDTracker.step``: measure → decide → apply);
+* Table 1, its measures and bands, and the state machine, as pure functions: ``feedback``;
+* the target-depth measures on the raw depth image: ``target_depth``; the depth enhancement: ``depth``;
+* parameters declared once (``params``), the tracker registry (``registry``), the shared types (``types``).
 
     from tracker import registry, run_sequence, BoxXYWH
     trk = registry.create("ct", seed=0)

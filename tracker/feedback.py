@@ -71,10 +71,12 @@ re-learns CT and resets VR-V at the agreed position.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import itertools
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from tracker.params import param, validate
 
@@ -95,248 +97,200 @@ class FeedbackParams:
 
     lambda0_px: float = param(
         10.0, unit="px", lo=0.0, hi=500.0, step=0.5, symbol="λ0", group="bands",
-        doc="d_CD below this: CT and VR-V agree (rows 1, 4, 7, 8). Larger: more disagreement tolerated "
-        "before the search widens.",
+        doc="d_CD below this: CT and VR-V agree (rows 1, 4, 7, 8), and the recovery test's agreement bound. "
+        "Larger: more disagreement tolerated.",
     )
     lambda1_px: float = param(
         30.0, unit="px", lo=0.0, hi=1000.0, step=0.5, symbol="λ1", group="bands",
         doc="d_CD at or above this: the trackers disagree badly (rows 3, 6, 9). Larger: later failure "
-        "detection, fewer false losses. 30 px from the sweep in tracker.rgbd's docstring (20 px: "
-        "glove2 seed 4 loses the glove as it comes back, 90 % against 98 %).",
+        "detection, fewer false losses.",
     )
     eps0_px: float = param(
         25.0, unit="px", lo=0.0, hi=500.0, step=0.5, symbol="ε0", group="bands",
-        doc="d_D (VR-V's jump between frames) at or above this: VR-V is unstable (rows 4-6, 9). "
-        "Larger: more VR-V jumps accepted as motion.",
+        doc="d_D (VR-V's jump between frames) at or above this: VR-V is unstable (rows 4-6, 9). Larger: more "
+        "jumps accepted as motion.",
     )
     delta0: float = param(
         0.25, unit="", lo=0.0, hi=1.0, step=0.01, symbol="δ0", group="bands",
-        doc="s_hist (Bhattacharyya distance of consecutive target depth histograms) below this: the "
-        "target's depth is stable. Larger: fewer occlusion alarms.",
+        doc="s_hist below this: the target's depth is stable. Larger: fewer occlusion alarms.",
     )
     delta1: float = param(
         0.5, unit="", lo=0.0, hi=1.0, step=0.01, symbol="δ1", group="bands",
-        doc="s_hist at or above this: the depth histogram changed significantly (occlusion, row 8, 9): "
-        "stop updating. Larger: occlusions detected later.",
+        doc="s_hist at or above this: the depth histogram changed significantly (occlusion, rows 8, 9). "
+        "Larger: occlusions detected later.",
     )
     alpha_factor: float = param(
         0.5, unit="×", lo=0.01, hi=100.0, step=0.05, symbol="α_CT", group="actions",
-        doc="Multiplier of the Kalman measurement noise in rows 2 and 5. Below 1: the filter follows "
-        "CT's measurement more closely (the paper reads rows 2/5 as fast motion, where the "
-        "constant-velocity prior lags).",
+        doc="Multiplier of the Kalman measurement noise in rows 2 and 5. Below 1: the filter follows CT's "
+        "measurement more closely (fast motion).",
     )
     beta_factor: float = param(
         4.0, unit="×", lo=0.01, hi=100.0, step=0.1, symbol="β_CT", group="actions",
-        doc="Multiplier of the Kalman process noise in rows 2 and 5. Above 1: the motion model is "
-        "trusted less, so a change of speed is followed sooner.",
+        doc="Multiplier of the Kalman process noise in rows 2 and 5. Above 1: a change of speed is followed "
+        "sooner.",
     )
     lost_radius_factor: float = param(
         4.0, unit="×γ0", lo=1.0, hi=10.0, step=0.1, symbol="γ_lost/γ0", group="lost",
-        doc="Sampling radius while lost, in units of γ0 (CT's search_radius_px): \"widen the search\". "
-        "Larger: finds a target that reappears further away, more false matches.",
+        doc="Sampling radius while lost, in units of γ0. Larger: finds a target that reappears further away, "
+        "more false matches.",
     )
     lost_candidates_factor: float = param(
         2.0, unit="×n", lo=1.0, hi=10.0, step=0.5, symbol="", group="lost",
-        doc="Candidate count while lost, in units of the normal count, so the wider region is sampled "
-        "about as densely. Larger: slower while lost, better re-detection.",
+        doc="Candidate count while lost, in units of the normal count, so the wider region is sampled about "
+        "as densely.",
     )
     lost_alpha_factor: float = param(
         100.0, unit="×", lo=1.0, hi=1e6, step=10.0, symbol="", group="lost",
-        doc="Kalman measurement-noise multiplier while lost: CT's detections are not trusted, so the "
-        "search centre stays near where the target was lost. Larger: the centre moves less.",
+        doc="Kalman measurement-noise multiplier while lost: the search centre stays near where the target "
+        "was lost.",
     )
     reinit_hold_frames: int = param(
         4, unit="frames", lo=0, hi=300, step=1, symbol="", group="lost",
-        doc="Frames after a failure (rows 6, 9) before recovery is attempted; the paper uses 10 (its "
-        "preset). 4 by default: with the depth-histogram recovery test a false loss (CT's score dips "
-        "on a visible target) is undone sooner, and a real occlusion still fails that test. "
-        "Larger: fewer premature re-initialisations on the occluder, slower re-acquisition.",
+        doc="Frames after a failure (rows 6, 9) before recovery is attempted; the paper: 10. Larger: slower "
+        "re-acquisition, fewer false ones.",
     )
     recover_confirm_frames: int = param(
         2, unit="frames", lo=1, hi=30, step=1, symbol="", group="lost",
-        doc="Consecutive frames passing the recovery test before the trackers are re-initialised. "
-        "Larger: fewer false recoveries, later re-acquisition.",
+        doc="Consecutive frames passing the recovery test before the trackers are re-initialised.",
     )
     report_recovering: bool = param(
         True, group="lost",
-        doc="Beyond the paper: while RECOVERING (the recovery test passed, not yet confirmed) report the "
-        "box where the evidence is, instead of absent. The trackers are still re-initialised only on "
-        "confirmation, so a false first frame of evidence costs one reported frame, not a re-learnt "
-        "classifier (`glove1`: the frame on which the target is half out from behind the board).",
+        doc="Beyond the paper: while recovering (not yet confirmed) report the box where the evidence is, "
+        "instead of absent.",
     )
     recover_depth_tol: float = param(
         0.2, unit="", lo=0.0, hi=1.0, step=0.01, symbol="", group="lost",
-        doc="Agreement recovery also needs |depth/depth_at_loss − 1| below this (the occluder is nearer "
-        "than the target). Larger: recovers onto objects at other depths.",
+        doc="Agreement recovery also needs |depth/depth_at_loss − 1| below this (an occluder is nearer than "
+        "the target).",
     )
     recover_score_ratio: float = param(
         0.8, unit="", lo=0.0, hi=10.0, step=0.05, symbol="", group="lost",
-        doc="CT-score recovery: best score ≥ this × the reference score the target got while tracking. "
-        "Smaller: recovers sooner and more often wrongly; 0 disables nothing, it always passes.",
+        doc="CT-score recovery: best score ≥ this × the target's reference score. Smaller: recovers sooner, "
+        "more often wrongly.",
     )
     recover_by_depth: bool = param(
         True, group="lost",
-        doc="Beyond the paper: recovery also passes when the depth profile (histogram centred on the "
-        "box's own target-depth surface) at CT's detection or at VR-V's position matches a running "
-        "model of the profiles of steady pre-loss frames (Bhattacharyya < recover_hist_max), without "
-        "the two trackers agreeing: the frozen classifier often scores the reappeared target as "
-        "background, and VR-V may still follow the occluder.",
+        doc="Beyond the paper: recovery also passes where a box's depth profile matches the model of steady "
+        "pre-loss frames (recover_hist_max).",
     )
     recover_depth_search: bool = param(
         True, group="lost",
-        doc="With recover_by_depth: also test the recover_depth_peaks boxes holding the most readings "
-        "within depth_gate_m of the target depth at loss anywhere in the frame (a box filter on the depth "
-        "mask), not only CT's and VR-V's positions — neither looks where an occluder uncovers the "
-        "target — and let CT's frozen classifier search around those boxes too. Costs one box filter "
-        "per lost frame.",
+        doc="With recover_by_depth: also test, and search with CT, the boxes holding the most readings at the "
+        "target's depth anywhere in the frame.",
     )
     recover_depth_peaks: int = param(
         2, unit="boxes", lo=1, hi=10, step=1, symbol="", group="lost",
-        doc="With recover_depth_search: how many of the densest target-depth boxes (each at least a box "
-        "from the others) are tested and searched by CT. More than one: the hand holding the target is "
-        "at its depth too and is the densest box while the target is still half hidden. Each costs "
-        "one CT search and one profile per lost frame; 2 gains as much as 3 or 5 on glove1.",
+        doc="With recover_depth_search: how many of the densest target-depth boxes are tested (each costs a "
+        "CT search and a profile).",
     )
     coast_frames: int = param(
         5, unit="frames", lo=0, hi=30, step=1, symbol="", group="lost",
-        doc="Beyond the paper: for up to this many frames after a failure keep reporting the last "
-        "well-tracked box while at least coast_fill_min of its readings are still at the target's "
-        "depth: the target is going behind an occluder and part of it is still there (`glove1`: CT "
-        "stays on the 74 %-visible glove while the board takes VR-V). Only the report changes: the "
-        "classifier stays frozen and the search is the lost one. 0 = the paper (absent from the failure on).",
+        doc="Beyond the paper: for up to this many frames after a failure report the last box while "
+        "coast_fill_min of it is at the target's depth.",
     )
     coast_fill_min: float = param(
         0.15, unit="", lo=0.0, hi=1.0, step=0.01, symbol="", group="lost",
-        doc="With coast_frames: the fraction of the last box's readings within depth_gate_m of the "
-        "target depth below which the target counts as gone and is reported absent (a target leaving "
-        "the view leaves background there: `glove2`). 0.08–0.3 give the same SR on every scenario.",
+        doc="With coast_frames: the fraction of the last box's readings at the target's depth below which the "
+        "target counts as gone.",
     )
     profile_ignore_nearer: bool = param(
         True, group="lost",
-        doc="The depth profile of the recovery test leaves out readings more than depth_gate_m in front "
-        "of the box's target-depth surface: an occluder still covering part of the box does not hide "
-        "a target coming out from behind it (`glove1`: re-acquired 2 frames sooner per occlusion).",
+        doc="The recovery profile leaves out readings depth_gate_m in front of the box's target surface (a "
+        "partly covering occluder).",
     )
     recover_fill_min: float = param(
         0.3, unit="", lo=0.0, hi=1.0, step=0.05, symbol="", group="lost",
-        doc="Fraction of a box's valid readings within depth_gate_m of the target depth below which its "
-        "profile is no evidence of the target (recover_by_depth). Without it, profile_ignore_nearer lets "
-        "a sliver of target beside the occluder match (`note`: SR 98 → 95 %).",
+        doc="Fraction of a box's readings at the target's depth below which its profile is no evidence of the "
+        "target (recover_by_depth).",
     )
     recover_hist_max: float = param(
         0.2, unit="", lo=0.0, hi=1.0, step=0.01, symbol="", group="lost",
-        doc="Largest Bhattacharyya distance to the pre-loss depth profile model that counts as the "
-        "target's depth being back (recover_by_depth). Larger: recovers sooner, and onto surfaces at "
-        "the target's depth that are not the target.",
+        doc="Largest Bhattacharyya distance to the pre-loss profile model that counts as the target's depth "
+        "being back.",
     )
     score_reference_rate: float = param(
         0.1, unit="", lo=0.0, hi=1.0, step=0.01, symbol="", group="lost",
-        doc="Weight of each new frame in the running reference CT score (frames in row 1 only). "
-        "Larger: the reference follows the latest frames.",
+        doc="Weight of each new row-1 frame in the running reference CT score. Larger: the reference follows "
+        "the latest frames.",
     )
     score_failure: bool = param(
         False, group="lost",
-        doc="Beyond the paper: also declare the target lost when the row already stops the update "
-        "(3, 8 and their filled cells) and CT's best score fell below lost_score_ratio × its reference — "
-        "a full occlusion that VR-V follows smoothly never reaches rows 6/9, but CT's score collapses. "
-        "Off by default: on the real UvA turntable sequence a person turning drops CT's score below "
-        "zero while both trackers hold the target (SR 86 % with it, 100 % without, 5 seeds), and on "
-        "the synthetic scenarios the depth tests catch the occlusions without it (mean SR 96.5 → 96.7).",
+        doc="Beyond the paper: a no-update row with CT's score below lost_score_ratio × its reference is a "
+        "failure too.",
     )
     lost_score_ratio: float = param(
         0.0, unit="", lo=-100.0, hi=1.0, step=0.05, symbol="", group="lost",
-        doc="CT score / reference below which a no-update row becomes a failure (with score_failure). "
-        "0: the best candidate looks more like background than target. Larger: quicker to give up.",
+        doc="CT score / reference below which a no-update row becomes a failure (with score_failure). Larger: "
+        "quicker to give up.",
     )
     search_at_vrv: bool = param(
         True, group="fusion",
-        doc="Beyond the paper: while lost, or when d_CD ≥ search_at_vrv_px, CT's classifier also "
-        "searches γ0 around VR-V's position and takes it if it scores higher (Section 3.2 calls VR-V's "
-        "position CT's reference). Recovers CT from drift and a target that comes back elsewhere. "
-        "Also, while lost with no VR-V measurement, VR-V is restarted at CT's detection.",
+        doc="Beyond the paper: while lost, or when d_CD ≥ search_at_vrv_px, CT's classifier also searches "
+        "around VR-V's position.",
     )
     search_at_vrv_px: float = param(
         15.0, unit="px", lo=0.0, hi=1000.0, step=1.0, symbol="", group="fusion",
-        doc="d_CD from which the VR-V-centred search runs while tracking. Smaller: more frames pay "
-        "for a second CT search.",
+        doc="d_CD from which the VR-V-centred search runs while tracking. Smaller: more frames pay for a "
+        "second CT search.",
     )
     fuse_vrv: bool = param(
         True, group="fusion",
-        doc="Beyond the paper (which outputs CT's position): on frames whose row updates the classifier "
-        "with VR-V steady (d_D < ε0) on a steady depth histogram (s_hist < δ0), VR-V's position is a "
-        "second measurement of CT's Kalman filter, so the output and the classifier's positive samples "
-        "sit between the two trackers. On `approach` CT's box drifts 10–18 px above the target while "
-        "VR-V stays within 2 px.",
+        doc="Beyond the paper: on steady update frames VR-V's position is a second measurement of CT's Kalman "
+        "filter.",
     )
     fuse_vrv_alpha: float = param(
         1.0, unit="×", lo=0.01, hi=1000.0, step=0.1, symbol="", group="fusion",
-        doc="Measurement noise of VR-V's position in CT's Kalman filter, as a multiple of CT's own "
-        "measurement noise α·r. Smaller: the output follows VR-V more.",
+        doc="Measurement noise of VR-V's position in CT's Kalman filter, × CT's own. Smaller: the output "
+        "follows VR-V more.",
     )
     vrv_surface_check: bool = param(
         True, group="fusion",
-        doc="Beyond the paper: while tracking, VR-V's target depth depth_gate_m or more in front of the "
-        "smoothed target depth means VR-V jumped onto a nearer surface (an occluder sliding in). If at "
-        "least vrv_surface_fill of the readings in CT's box are still at the target's depth, VR-V is "
-        "reset to I_C(n+1) before the measures are taken (Table 1's \"Reset VR-V\") and the classifier "
-        "skips the frame — without it the jump lands in row 6 and the target is declared lost while "
-        "fully visible (`glove1`). If not, the occluder has taken both boxes: a failure, whatever the "
-        "row (`note`: the board otherwise pulls both trackers along and the classifier learns it). "
-        "Only nearer surfaces: VR-V's depth (its box's median) flips to the background on a large box "
-        "with much background while VR-V holds the target (UvA turntable: SR 100 → 78 % both ways). "
-        "While lost, CT does not search around a VR-V on a nearer surface (search_at_vrv): it would "
-        "score the occluder (same SR everywhere, 78 of 237 lost-frame searches saved on `glove1`).",
+        doc="Beyond the paper: VR-V depth_gate_m in front of the target's depth is on an occluder: reset it "
+        "to CT, or fail if CT's box lost the target too.",
     )
     vrv_surface_fill: float = param(
         0.5, unit="", lo=0.0, hi=1.0, step=0.05, symbol="", group="fusion",
-        doc="Fraction of the valid readings in CT's box within depth_gate_m of the target depth needed to "
-        "keep CT's box as the target when VR-V jumps surfaces (vrv_surface_check). Smaller: CT is kept "
-        "further into an occlusion (at 0.3 `note` loses its occlusion and SR falls 98 → 56 %).",
+        doc="Fraction of CT's box at the target's depth needed to keep it as the target when VR-V jumps "
+        "surfaces.",
     )
     ct_reset_frames: int = param(
         5, unit="frames", lo=0, hi=1000, step=1, symbol="", group="fusion",
-        doc="Beyond the paper, the mirror of rows 4/5: after this many consecutive row-3 frames (VR-V "
-        "and the depth histogram steady, CT ≥ λ1 away) CT is re-learnt at VR-V's position. 0: never. "
-        "Smaller: quicker correction of CT drift, more trust in VR-V.",
+        doc="Beyond the paper, the mirror of rows 4/5: after this many consecutive row-3 frames CT is "
+        "re-learnt at VR-V's position. 0: never.",
     )
     hist_reference: HistReference = param(
         HistReference.PREVIOUS, group="hist",
-        doc="What s_hist compares the current target depth histogram with: the previous frame (the "
-        "paper) or a running model of trusted frames (beyond the paper: stays high for the whole "
-        "occlusion, not just the frames it starts and ends on).",
+        doc="What s_hist compares the histogram with: the previous frame (the paper) or a running model of "
+        "trusted frames.",
     )
     hist_model_rate: float = param(
         0.2, unit="", lo=0.0, hi=1.0, step=0.01, symbol="", group="hist",
-        doc="Weight of each trusted frame (row updates the classifier) in the histogram model. "
-        "Larger: follows depth changes of the target faster, forgets it sooner.",
+        doc="Weight of each trusted frame in the histogram and profile models. Larger: follows the target "
+        "faster, forgets it sooner.",
     )
     hist_bin_m: float = param(
         0.1, unit="m", lo=0.005, hi=2.0, step=0.005, symbol="", group="hist",
-        doc="Bin width of the target depth histogram (raw metres, grid centred on the smoothed "
-        "target depth). Wider than the sensor noise so noise does not move mass between bins; narrower "
-        "than the target-occluder gap.",
+        doc="Bin width of the target depth histogram: wider than the sensor noise, narrower than the "
+        "target-occluder gap.",
     )
     max_box_readings: int = param(
         40000, unit="px", lo=0, hi=10_000_000, step=1000, symbol="", group="hist",
-        doc="Most depth pixels a box's histogram, recovery profile and fill read: a larger box is read "
-        "on a regular grid of every k-th row and column (k = ceil(sqrt(area / this))). 0: every pixel. "
-        "The synthetic targets stay under it (exact); on the real UvA person (272×385 px) it reads a "
-        "quarter of the pixels.",
+        doc="Most depth pixels a box's histogram, profile and fill read; a larger box is read on a regular "
+        "grid. 0: every pixel.",
     )
     hist_margin_m: float = param(
         1.5, unit="m", lo=0.1, hi=10.0, step=0.05, symbol="", group="hist",
-        doc="Half-width of the histogram range around the smoothed target depth; readings outside "
-        "go to the end bins.",
+        doc="Half-width of the histogram range around the smoothed target depth; readings outside go to the "
+        "end bins.",
     )
     failure_confirm_frames: int = param(
         1, unit="frames", lo=1, hi=30, step=1, symbol="", group="lost",
-        doc="Consecutive reinit cells (rows 6, 9) needed to declare the target lost; the paper reacts at "
-        "once (1). Larger: a single bad depth frame does not cost a 10-frame hold.",
+        doc="Consecutive reinit cells (rows 6, 9) needed to declare the target lost; the paper: 1.",
     )
     scale_from_depth: bool = param(
         True, group="scale",
-        doc="Beyond the paper: the box size follows 1/depth of the VR-V target depth (the paper keeps "
-        "it fixed).",
+        doc="Beyond the paper: the box size follows 1/depth of the VR-V target depth (the paper keeps it "
+        "fixed).",
     )
     scale_smoothing: float = param(
         0.2, unit="", lo=0.0, hi=1.0, step=0.01, symbol="", group="scale",
@@ -345,8 +299,8 @@ class FeedbackParams:
     )
     depth_gate_m: float = param(
         0.3, unit="m", lo=0.01, hi=10.0, step=0.01, symbol="", group="scale",
-        doc="A trusted frame's target depth feeds the smoothed depth (scale, histogram grid) only if "
-        "within this of it. Larger: follows faster depth motion, lets nearby occluders through.",
+        doc="A trusted frame's target depth feeds the smoothed depth only if within this of it; also 'at the "
+        "target's depth' elsewhere.",
     )
     scale_min: float = param(
         0.3, unit="×", lo=0.05, hi=1.0, step=0.05, symbol="", group="scale",
@@ -358,8 +312,8 @@ class FeedbackParams:
     )
     scale_step: float = param(
         0.05, unit="", lo=0.0, hi=1.0, step=0.01, symbol="", group="scale",
-        doc="Resize only when the scale changed by this relative amount since the last resize (a "
-        "resize redraws CT's features). Larger: fewer, coarser resizes.",
+        doc="Resize only when the scale changed by this relative amount since the last resize (a resize "
+        "redraws CT's features).",
     )
 
     def __post_init__(self) -> None:
@@ -381,7 +335,7 @@ class FeedbackParams:
 
 
 # --------------------------------------------------------------------------------------------------
-# Bands and cells
+# The measures, their bands and cells
 
 
 @dataclass(frozen=True)
@@ -401,6 +355,70 @@ class Evidence:
     """VR-V left the target's depth and CT's box does not hold it either (``vrv_surface_check``)."""
 
 
+def _band(value: float | None, bounds: tuple[float, ...]) -> int:
+    # Half-open [lo, hi): a value on a boundary goes up. Missing value: worst band.
+    if value is None:
+        return len(bounds)
+    return sum(1 for b in bounds if value >= b)
+
+
+@dataclass(frozen=True)
+class Measure:
+    """One of Table 1's measures, declared once: the band logic, the records, the tuning view, the
+    plots, the rerun export and the incremental re-run all read it from :data:`MEASURES`."""
+
+    key: str
+    """The :class:`Cell` field holding its band."""
+    field: str
+    """The :class:`Evidence` and :class:`FeedbackRecord` field holding its value."""
+    name: str
+    """As the paper writes it."""
+    unit: str
+    bounds: tuple[str, ...]
+    """The :class:`FeedbackParams` fields of its band boundaries, ascending."""
+
+    @property
+    def n_bands(self) -> int:
+        return len(self.bounds) + 1
+
+    def symbols(self) -> tuple[str, ...]:
+        """The boundaries' symbols (λ0, λ1), from their parameter declarations."""
+        meta = {f.name: f.metadata for f in dataclasses.fields(FeedbackParams)}
+        return tuple(meta[b]["symbol"] or b for b in self.bounds)
+
+    def thresholds(self, params: FeedbackParams) -> tuple[float, ...]:
+        return tuple(float(getattr(params, b)) for b in self.bounds)
+
+    def value(self, measures: Any) -> float | None:
+        """This measure's value on an :class:`Evidence` or a :class:`FeedbackRecord`."""
+        return getattr(measures, self.field)  # type: ignore[no-any-return]
+
+    def band(self, value: float | None, params: FeedbackParams) -> int:
+        """The band ``value`` lands in (module docstring: half-open, ties and no value go up)."""
+        return _band(value, self.thresholds(params))
+
+    def band_labels(self) -> tuple[str, ...]:
+        """One label per band: ``d_CD < λ0``, ``λ0 ≤ d_CD < λ1``, ``d_CD ≥ λ1``."""
+        sym = self.symbols()
+        inner = [f"{a} ≤ {self.name} < {b}" for a, b in zip(sym, sym[1:])]
+        return (f"{self.name} < {sym[0]}", *inner, f"{self.name} ≥ {sym[-1]}")
+
+
+MEASURES: tuple[Measure, ...] = (
+    Measure("cd", "d_cd_px", "d_CD", "px", ("lambda0_px", "lambda1_px")),
+    Measure("dd", "d_d_px", "d_D", "px", ("eps0_px",)),
+    Measure("sh", "s_hist", "s_hist", "", ("delta0", "delta1")),
+)
+"""Table 1's measures in the order of :class:`Cell`'s fields."""
+
+BAND_PARAMS: tuple[str, ...] = tuple(b for m in MEASURES for b in m.bounds)
+"""Every :class:`FeedbackParams` field that is a band boundary."""
+
+DECISION_PARAMS: tuple[str, ...] = BAND_PARAMS
+"""The fields that act on a run only through the per-frame decision (:func:`decision_inputs`): the
+band boundaries; λ0 is also the recovery test's agreement bound."""
+
+
 @dataclass(frozen=True)
 class Cell:
     """Band indices of (d_CD, d_D, s_hist): 0..2, 0..1, 0..2."""
@@ -410,31 +428,34 @@ class Cell:
     sh: int
 
     def __post_init__(self) -> None:
-        if not (0 <= self.cd <= 2 and 0 <= self.dd <= 1 and 0 <= self.sh <= 2):
-            raise ValueError(f"Cell: expected cd in 0..2, dd in 0..1, sh in 0..2, got {self}")
+        if not all(0 <= getattr(self, m.key) < m.n_bands for m in MEASURES):
+            expected = ", ".join(f"{m.key} in 0..{m.n_bands - 1}" for m in MEASURES)
+            raise ValueError(f"Cell: expected {expected}, got {self}")
 
     def dominates(self, other: Cell) -> bool:
         """True when this cell is at least as bad as ``other`` on every measure."""
-        return self.cd >= other.cd and self.dd >= other.dd and self.sh >= other.sh
+        return all(getattr(self, m.key) >= getattr(other, m.key) for m in MEASURES)
 
 
-ALL_CELLS: tuple[Cell, ...] = tuple(Cell(c, d, s) for s, d, c in itertools.product(range(3), range(2), range(3)))
-
-
-def _band(value: float | None, bounds: tuple[float, ...]) -> int:
-    # Half-open [lo, hi): a value on a boundary goes up. Missing value: worst band.
-    if value is None:
-        return len(bounds)
-    return sum(1 for b in bounds if value >= b)
+ALL_CELLS: tuple[Cell, ...] = tuple(
+    Cell(c, d, s) for s, d, c in itertools.product(*(range(m.n_bands) for m in reversed(MEASURES)))
+)
 
 
 def cell_of(evidence: Evidence, params: FeedbackParams) -> Cell:
     """The table cell one frame's measures land in (see the module docstring for the convention)."""
-    return Cell(
-        _band(evidence.d_cd_px, (params.lambda0_px, params.lambda1_px)),
-        _band(evidence.d_d_px, (params.eps0_px,)),
-        _band(evidence.s_hist, (params.delta0, params.delta1)),
-    )
+    return Cell(**{m.key: m.band(m.value(evidence), params) for m in MEASURES})
+
+
+def trackers_agree(d_cd_px: float | None, params: FeedbackParams) -> bool:
+    """The recovery test's agreement half: d_CD measured and below λ0."""
+    return d_cd_px is not None and d_cd_px < params.lambda0_px
+
+
+def decision_inputs(evidence: Evidence, lost: bool, params: FeedbackParams) -> tuple[Cell, bool | None]:
+    """What the :data:`DECISION_PARAMS` decide on one frame: its cell and, while lost, whether the
+    trackers agree. Two parameter sets giving the same value here decide that frame alike."""
+    return cell_of(evidence, params), trackers_agree(evidence.d_cd_px, params) if lost else None
 
 
 # --------------------------------------------------------------------------------------------------
@@ -537,6 +558,12 @@ def row_for(cell: Cell) -> TableRow:
     return POLICY[cell]
 
 
+ROW_STEADY: TableRow = ROWS_BY_ID[1]
+"""Row 1: every measure in its good band. The CT reference score is refined on it."""
+ROW_CT_AWAY: TableRow = ROWS_BY_ID[3]
+"""Row 3: CT ≥ λ1 from a steady VR-V on a steady depth histogram (``ct_reset_frames`` counts it)."""
+
+
 # --------------------------------------------------------------------------------------------------
 # State machine
 
@@ -608,7 +635,7 @@ class MachineState:
 
 def recovery_evidence(evidence: Evidence, params: FeedbackParams) -> bool:
     """The recovery test of one frame (module docstring): trackers agree at the old depth, or CT's score is back."""
-    agree = evidence.d_cd_px is not None and evidence.d_cd_px < params.lambda0_px
+    agree = trackers_agree(evidence.d_cd_px, params)
     depth_ok = evidence.depth_ratio is None or abs(evidence.depth_ratio - 1.0) < params.recover_depth_tol
     score_back = evidence.ct_score_ratio is not None and evidence.ct_score_ratio >= params.recover_score_ratio
     depth_back = params.recover_by_depth and bool(evidence.depth_match)
@@ -704,12 +731,14 @@ def actions_for(row: TableRow, mode: Mode, event: Event, params: FeedbackParams)
     """
     if mode is Mode.TRACKING:
         if event is Event.CONFIRMED:
-            return Actions(1.0, 1.0, 1.0, 1.0, False, False, True, True)
+            return Actions(radius_factor=1.0, candidates_factor=1.0, alpha_factor=1.0, beta_factor=1.0,
+                           update_classifier=False, reset_vrv=False, reinitialise=True, report_target=True)
         if row.reinit:
             # A reinit cell not yet confirmed as a failure: behave like the worst non-reinit row, with
             # the lost-mode radius and no update, but keep reporting.
-            return Actions(params.lost_radius_factor, params.lost_candidates_factor, 1.0, 1.0,
-                           False, False, False, True)
+            return Actions(radius_factor=params.lost_radius_factor, candidates_factor=params.lost_candidates_factor,
+                           alpha_factor=1.0, beta_factor=1.0,
+                           update_classifier=False, reset_vrv=False, reinitialise=False, report_target=True)
         adjust = row.adjust_kalman
         assert row.radius_factor is not None
         return Actions(
@@ -723,9 +752,31 @@ def actions_for(row: TableRow, mode: Mode, event: Event, params: FeedbackParams)
             report_target=True,
         )
     if mode is Mode.LOST or mode is Mode.RECOVERING:
-        return Actions(params.lost_radius_factor, params.lost_candidates_factor, params.lost_alpha_factor, 1.0,
-                       False, False, False, False)
+        return Actions(radius_factor=params.lost_radius_factor, candidates_factor=params.lost_candidates_factor,
+                       alpha_factor=params.lost_alpha_factor, beta_factor=1.0,
+                       update_classifier=False, reset_vrv=False, reinitialise=False, report_target=False)
     raise AssertionError(f"unhandled mode {mode}")
+
+
+@dataclass(frozen=True)
+class Decision:
+    """Table 1's answer for one frame: the cell the measures land in, the row there, the state
+    machine's move and the actions the composed tracker carries out."""
+
+    cell: Cell
+    row: TableRow
+    state: MachineState
+    """The machine after this frame."""
+    event: Event
+    actions: Actions
+
+
+def decide(state: MachineState, evidence: Evidence, params: FeedbackParams) -> Decision:
+    """One frame's decision from the machine's state and the frame's measures. Pure."""
+    cell = cell_of(evidence, params)
+    row = row_for(cell)
+    after, event = next_state(state, row, evidence, params)
+    return Decision(cell=cell, row=row, state=after, event=event, actions=actions_for(row, after.mode, event, params))
 
 
 # --------------------------------------------------------------------------------------------------

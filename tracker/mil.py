@@ -6,8 +6,8 @@ so the tracker never reports the target absent. Thread count is the caller's bus
 bench`` pins it to one).
 
 Reproducibility: cv2.TrackerMIL draws from random state inside OpenCV that ``cv2.setRNGSeed`` does
-not reach, so a run depends on how many MIL runs the process made before it (on Couple: SR 63.6 in a
-fresh process, 58.6 in the second run). Only the first run in a fresh process matches
+not reach, so a run depends on how many MIL runs the process made before it (measured in
+docs/experiments.md). Only the first run in a fresh process matches
 ``shared/notes/baselines.md``. The seed cannot control it, so the spec is marked randomised: tables
 then report MIL as mean ± sd over runs like CT, instead of one arbitrary draw.
 """

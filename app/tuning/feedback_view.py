@@ -9,20 +9,25 @@ viser here, so all of it is unit-tested without a browser:
 * :func:`actions_html` — the actions taken on one frame.
 * :func:`timeline_image` — a strip over the whole sequence: fired row per frame, colour-coded,
   with GT IoU and "absent" overlaid; :func:`frame_at` maps a click on it back to a frame.
-* :func:`threshold_lines` — λ0/λ1, ε0, δ0/δ1 as constant series for the plots, so a slider moves
-  its line before the re-run has finished.
+* :func:`threshold_lines` — each measure's band boundaries as constant series for the plots, so a
+  slider moves its line before the re-run has finished.
+
+The measures, their symbols and their boundary parameters come from ``tracker.feedback.MEASURES``
+(read when called, so this module names none of them).
 """
 
 from __future__ import annotations
 
 import html
 import math
+from collections.abc import Mapping
 from collections.abc import Sequence as Seq
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from tracker import feedback as fbk
 from tracker.feedback import ALL_CELLS, POLICY, Cell, FeedbackParams, FeedbackRecord, Mode, Report, RowSource, TableRow
 from tracker.types import FrameRecord
 
@@ -81,17 +86,27 @@ class FeedbackSeries:
 
     n: int
     covered: np.ndarray  # bool: the run has a feedback record for this frame
-    d_cd: np.ndarray  # px, NaN if not measured
-    d_d: np.ndarray  # px
-    s_hist: np.ndarray
+    measures: Mapping[str, np.ndarray]  # per Table 1 measure (by its record field): its values, NaN if not measured
     row_id: np.ndarray  # int, 0 = no record
     lost: np.ndarray  # bool: mode LOST or RECOVERING (target reported absent)
     records: tuple[FeedbackRecord | None, ...]
 
+    @property
+    def d_cd(self) -> np.ndarray:
+        return self.measures["d_cd_px"]
+
+    @property
+    def d_d(self) -> np.ndarray:
+        return self.measures["d_d_px"]
+
+    @property
+    def s_hist(self) -> np.ndarray:
+        return self.measures["s_hist"]
+
     @classmethod
     def from_records(cls, records: Seq[FrameRecord], n: int) -> FeedbackSeries:
         """Collect the feedback records of a run. Records without one (other trackers) leave gaps."""
-        d_cd, d_d, s_hist = (np.full(n, np.nan) for _ in range(3))
+        measures = {m.field: np.full(n, np.nan) for m in fbk.MEASURES}
         row_id = np.zeros(n, dtype=np.int16)
         lost = np.zeros(n, dtype=bool)
         covered = np.zeros(n, dtype=bool)
@@ -105,12 +120,12 @@ class FeedbackSeries:
             i = r.index
             covered[i] = True
             per_frame[i] = fb
-            d_cd[i] = math.nan if fb.d_cd_px is None else fb.d_cd_px
-            d_d[i] = math.nan if fb.d_d_px is None else fb.d_d_px
-            s_hist[i] = math.nan if fb.s_hist is None else fb.s_hist
+            for m in fbk.MEASURES:
+                value = m.value(fb)
+                measures[m.field][i] = math.nan if value is None else value
             row_id[i] = fb.row_id
             lost[i] = fb.mode is not Mode.TRACKING
-        return cls(n, covered, d_cd, d_d, s_hist, row_id, lost, tuple(per_frame))
+        return cls(n, covered, measures, row_id, lost, tuple(per_frame))
 
     def row_counts(self) -> dict[int, int]:
         ids, counts = np.unique(self.row_id[self.covered], return_counts=True)
@@ -119,14 +134,6 @@ class FeedbackSeries:
 
 # ---------------------------------------------------------------------------------------------------
 # Transitions
-
-_MEASURES = (
-    # (cell field, record field, label, names of the band boundaries, params fields of the boundaries)
-    ("cd", "d_cd_px", "d_CD", ("λ0", "λ1"), ("lambda0_px", "lambda1_px")),
-    ("dd", "d_d_px", "d_D", ("ε0",), ("eps0_px",)),
-    ("sh", "s_hist", "s_hist", ("δ0", "δ1"), ("delta0", "delta1")),
-)
-
 
 @dataclass(frozen=True)
 class Transition:
@@ -151,21 +158,22 @@ def explain_change(prev: FeedbackRecord, cur: FeedbackRecord, params: FeedbackPa
     """Which measures changed band between two frames, and across which boundary."""
     parts = []
     a, b = Cell(*prev.cell), Cell(*cur.cell)
-    for cell_field, rec_field, label, names, fields in _MEASURES:
-        ba, bb = getattr(a, cell_field), getattr(b, cell_field)
+    for m in fbk.MEASURES:
+        ba, bb = getattr(a, m.key), getattr(b, m.key)
         if ba == bb:
             continue
-        value = getattr(cur, rec_field)
+        value = m.value(cur)
         if value is None:
-            parts.append(f"{label} not measured (worst band)")
+            parts.append(f"{m.name} not measured (worst band)")
             continue
+        names, bounds = m.symbols(), m.thresholds(params)
         if bb > ba:
             # Rose: crossed every boundary from the old band's upper edge up to the new band's lower edge.
-            crossed = [f"{names[k]} = {getattr(params, fields[k]):g}" for k in range(ba, bb)]
-            parts.append(f"{label} {_fmt(value)} rose above {', '.join(crossed)}")
+            crossed = [f"{names[k]} = {bounds[k]:g}" for k in range(ba, bb)]
+            parts.append(f"{m.name} {_fmt(value)} rose above {', '.join(crossed)}")
         else:
-            crossed = [f"{names[k]} = {getattr(params, fields[k]):g}" for k in range(bb, ba)]
-            parts.append(f"{label} {_fmt(value)} fell below {', '.join(crossed)}")
+            crossed = [f"{names[k]} = {bounds[k]:g}" for k in range(bb, ba)]
+            parts.append(f"{m.name} {_fmt(value)} fell below {', '.join(crossed)}")
     if cur.mode is not prev.mode or not parts:
         parts.append(f"event {cur.event.value}")
     return "; ".join(parts)
@@ -204,11 +212,6 @@ def _action_summary(row: TableRow) -> str:
     return ", ".join(bits)
 
 
-_CD_HEAD = ("d_CD < λ0", "λ0 ≤ d_CD < λ1", "d_CD ≥ λ1")
-_DD_HEAD = ("d_D < ε0", "d_D ≥ ε0")
-_SH_HEAD = ("s_hist < δ0", "δ0 ≤ s_hist < δ1", "s_hist ≥ δ1")
-
-
 def table1_html(current: Cell | None, counts: dict[int, int] | None = None, mode: Mode | None = None) -> str:
     """All 18 cells: rows = (s_hist band, d_D band), columns = d_CD band.
 
@@ -216,14 +219,15 @@ def table1_html(current: Cell | None, counts: dict[int, int] | None = None, mode
     one; the current frame's cell has a thick outline. ``counts`` adds how often each row fired.
     """
     counts = counts or {}
+    cd_head, dd_head, sh_head = (m.band_labels() for m in fbk.MEASURES[:3])
     css_cell = "padding:2px 4px;font-size:11px;line-height:1.2;text-align:center;"
     out = ['<table style="border-collapse:separate;border-spacing:2px;width:100%">']
     out.append('<tr><th style="font-size:10px"></th>' + "".join(
-        f'<th style="font-size:10px;font-weight:600">{html.escape(h)}</th>' for h in _CD_HEAD) + "</tr>")
+        f'<th style="font-size:10px;font-weight:600">{html.escape(h)}</th>' for h in cd_head) + "</tr>")
     for sh in range(3):
         for dd in range(2):
             out.append(f'<tr><th style="font-size:10px;text-align:left;font-weight:600">'
-                       f"{html.escape(_SH_HEAD[sh])}<br>{html.escape(_DD_HEAD[dd])}</th>")
+                       f"{html.escape(sh_head[sh])}<br>{html.escape(dd_head[dd])}</th>")
             for cd in range(3):
                 cell = Cell(cd, dd, sh)
                 row = POLICY[cell]
@@ -395,12 +399,11 @@ class PlotSpec:
     thresholds: tuple[tuple[str, float], ...]
 
 
-def threshold_lines(series: FeedbackSeries, params: FeedbackParams) -> tuple[PlotSpec, PlotSpec, PlotSpec]:
-    """The three plots with their thresholds taken from ``params`` (the sliders' values, not the run's)."""
-    return (
-        PlotSpec("d_CD", "px", series.d_cd, (("λ0", params.lambda0_px), ("λ1", params.lambda1_px))),
-        PlotSpec("d_D", "px", series.d_d, (("ε0", params.eps0_px),)),
-        PlotSpec("s_hist", "", series.s_hist, (("δ0", params.delta0), ("δ1", params.delta1))),
+def threshold_lines(series: FeedbackSeries, params: FeedbackParams) -> tuple[PlotSpec, ...]:
+    """One plot per measure with its thresholds taken from ``params`` (the sliders' values, not the run's)."""
+    return tuple(
+        PlotSpec(m.name, m.unit, series.measures[m.field], tuple(zip(m.symbols(), m.thresholds(params))))
+        for m in fbk.MEASURES
     )
 
 

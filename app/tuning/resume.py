@@ -1,15 +1,16 @@
 """Incremental re-runs: when only Table 1's band thresholds moved, re-track from the first frame they change.
 
-The feedback thresholds λ0, λ1, ε0, δ0, δ1 enter the rgbd tracker only through decisions
-(``tracker.feedback.cell_of`` on the frame's measures, and the recovery test's d_CD < λ0). The
+The feedback thresholds (``tracker.feedback.DECISION_PARAMS``: the bands' boundaries) enter the rgbd
+tracker only through decisions (``tracker.feedback.decision_inputs``: the frame's cell, and while
+lost the recovery test's agreement). The
 measures of a frame depend only on the state before it. So up to the first frame where a moved
 threshold changes a decision, the new run is *identical* to the old one (same seed, same inputs).
 The re-run can therefore restart from a tracker checkpoint just before that frame instead of
 from the start frame.
 
 :func:`first_affected_frame` finds that frame from the old run's own ``FeedbackRecord`` s. It
-errs on the early side: a LOST frame whose d_CD is between the old and the new λ0 counts as
-affected even if the depth part of the recovery test would have failed anyway.
+errs on the early side: a LOST frame whose agreement differs counts as affected even if the depth
+part of the recovery test would have failed anyway.
 
 Correctness rests on one property of the tracker: a checkpoint (``copy.deepcopy`` of the tracker,
 RNG included) given the new parameters continues exactly as a fresh tracker with those parameters
@@ -24,11 +25,10 @@ import dataclasses
 from collections.abc import Sequence as Seq
 from typing import Any
 
-from tracker.feedback import Cell, Evidence, FeedbackParams, FeedbackRecord, Mode, cell_of
+from tracker.feedback import (
+    DECISION_PARAMS, MEASURES, Cell, Evidence, FeedbackParams, FeedbackRecord, Mode, decision_inputs,
+)
 from tracker.types import FrameRecord
-
-# The FeedbackParams fields that act only through decisions (bands and the recovery agreement test).
-BAND_FIELDS = ("lambda0_px", "lambda1_px", "eps0_px", "delta0", "delta1")
 
 
 def _feedback(params: Any) -> FeedbackParams | None:
@@ -37,13 +37,13 @@ def _feedback(params: Any) -> FeedbackParams | None:
 
 
 def resumable_change(old: Any, new: Any) -> bool:
-    """True if ``new`` differs from ``old`` only in the band thresholds of ``feedback``."""
+    """True if ``new`` differs from ``old`` only in the decision thresholds of ``feedback``."""
     if type(old) is not type(new) or not dataclasses.is_dataclass(old):
         return False
     fo, fn = _feedback(old), _feedback(new)
     if fo is None or fn is None:
         return False
-    blank = {f: getattr(fo, f) for f in BAND_FIELDS}
+    blank = {f: getattr(fo, f) for f in DECISION_PARAMS}
     # Put the old thresholds into the new params: if that gives the old params, nothing else moved.
     return dataclasses.replace(new, feedback=dataclasses.replace(fn, **blank)) == old
 
@@ -58,14 +58,12 @@ def first_affected_frame(records: Seq[FrameRecord], old: FeedbackParams, new: Fe
         fb = r.detail
         if not isinstance(fb, FeedbackRecord):
             raise ValueError(f"frame {r.index}: no feedback record, cannot resume this run")
-        ev = Evidence(fb.d_cd_px, fb.d_d_px, fb.s_hist)
-        if cell_of(ev, old) != Cell(*fb.cell):
+        ev = Evidence(**{m.field: m.value(fb) for m in MEASURES})
+        lost = fb.prev_mode is not Mode.TRACKING
+        before = decision_inputs(ev, lost, old)
+        if before[0] != Cell(*fb.cell):
             # The tracker decided this cell some other way: the record does not explain the decision.
             raise ValueError(f"frame {r.index}: recorded cell {fb.cell} is not cell_of its measures")
-        if cell_of(ev, new) != Cell(*fb.cell):
+        if decision_inputs(ev, lost, new) != before:
             return r.index
-        if fb.prev_mode is not Mode.TRACKING and fb.d_cd_px is not None:
-            # The recovery test's agreement half: d_CD < λ0.
-            if (fb.d_cd_px < old.lambda0_px) != (fb.d_cd_px < new.lambda0_px):
-                return r.index
     return None
