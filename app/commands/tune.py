@@ -35,12 +35,12 @@ from sessions.records import RunRecord
 from sessions.store import Store, default_home
 from sessions.store.studies import StudyKind, TrialInfo, TrialState
 from tracker import registry
+from tracker.feedback import BAND_PARAMS
 
 FORMAT = "ctrack.tune"
 VERSION = 1
-# The constants a user tunes by hand on rgbd (the issue's λ0, λ1, ε0, δ0, δ1, γ0), when --params is not given.
-RGBD_DEFAULT_PARAMS = ("feedback.lambda0_px", "feedback.lambda1_px", "feedback.eps0_px", "feedback.delta0",
-                       "feedback.delta1", "ct_kalman.ct.search_radius_px")
+# The constants a user tunes by hand on rgbd (Table 1's band boundaries and γ0), when --params is not given.
+RGBD_DEFAULT_PARAMS = (*(f"feedback.{b}" for b in BAND_PARAMS), "ct_kalman.ct.search_radius_px")
 BASE_TRIAL = 0
 # The optuna constraint of a trial (feasible when <= 0): --min-fps minus its fps, or 1 for an invalid point.
 CONSTRAINT = "feasibility"
