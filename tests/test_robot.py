@@ -125,15 +125,26 @@ def test_robot_scene_ground_truth() -> None:
 
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory: pytest.TempPathFactory) -> dict[int, tuple[dict, Path]]:
-    """``ctrack robot-demo --seed N --json --out DIR`` on two seeds (each about a minute on a loaded machine)."""
-    out: dict[int, tuple[dict, Path]] = {}
+    """``ctrack robot-demo --seed N --json --out DIR`` on two seeds (each about a minute on a loaded machine), both
+    at once: pytest runs one test at a time, so the second process has a core of its own."""
+    runs = {}
     for seed in (0, 1):
         folder = tmp_path_factory.mktemp(f"demo{seed}")
-        capture = subprocess.run([sys.executable, "-m", "app.cli", "robot-demo", "--seed", str(seed), "--json", "--out",
-                                  str(folder)], cwd=REPO, capture_output=True, text=True, timeout=1200,
-                                 stdin=subprocess.DEVNULL)
-        assert capture.returncode == 0, capture.stderr
-        out[seed] = (json.loads(capture.stdout), folder)
+        proc = subprocess.Popen([sys.executable, "-m", "app.cli", "robot-demo", "--seed", str(seed), "--json", "--out",
+                                 str(folder)], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                stdin=subprocess.DEVNULL)
+        runs[seed] = (proc, folder)
+    out: dict[int, tuple[dict, Path]] = {}
+    try:
+        for seed, (proc, folder) in runs.items():
+            stdout, stderr = proc.communicate(timeout=1200)
+            assert proc.returncode == 0, stderr
+            out[seed] = (json.loads(stdout), folder)
+    finally:
+        for proc, _ in runs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
     return out
 
 
