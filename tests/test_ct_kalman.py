@@ -162,3 +162,30 @@ def test_params_validation():
         CTKalmanParams(spread_ratio=0.0)
     paper = registry.get("ct-kalman").preset("paper")
     assert (paper.ct.search_radius_px, paper.ct.n_features, paper.ct.learning_rate) == (50.0, 50, 0.85)
+
+
+def test_the_centre_filter_computes_what_filterpy_does_bit_for_bit():
+    from filterpy.kalman import predict, update
+
+    from tracker.kalman import H_MATRIX, CentreKalman, KalmanParams
+
+    rng = np.random.default_rng(11)
+    kf = CentreKalman(KalmanParams(), (100.0, 50.0))
+    x, P = kf.x.copy(), kf.P.copy()
+    for _ in range(200):
+        beta, alpha = rng.choice([0.0, 0.5, 1.0, 3.0]), rng.choice([0.01, 1.0, 2.5, 40.0])
+        kf.predict(beta)
+        x, P = predict(x, P, kf.F, beta * kf.Q)
+        assert np.array_equal(kf.x, x) and np.array_equal(kf.P, P)
+        z = rng.normal(x[:2], 5.0)
+        kf.correct((float(z[0]), float(z[1])), alpha)
+        x, P = update(x, P, z, alpha * kf.R, H_MATRIX)
+        assert np.array_equal(kf.x, x) and np.array_equal(kf.P, P)
+    # α = 0 after β = 0 leaves S singular: filterpy's fallback (1/S) is taken, whatever it gives.
+    with np.errstate(all="ignore"):
+        kf.reset((0.0, 0.0))
+        x, P = kf.x.copy(), np.zeros((4, 4))
+        kf.P = P.copy()
+        kf.correct((1.0, 2.0), 0.0)
+        x, P = update(x, P, np.array([1.0, 2.0]), 0.0 * kf.R, H_MATRIX)
+    assert np.array_equal(kf.x, x, equal_nan=True) and np.array_equal(kf.P, P, equal_nan=True)

@@ -17,7 +17,9 @@ gives no Q; this is the standard choice for a constant-velocity model), R = r·I
 The arithmetic is filterpy's procedural ``predict``/``update`` on plain arrays — no
 ``KalmanFilter`` object is held, so the state is just (x, P) and can be copied, reset or recorded.
 filterpy's update uses the Joseph form of (13), which equals (I − KH)P⁻ for the optimal gain but
-stays symmetric positive-definite in floating point.
+stays symmetric positive-definite in floating point. :func:`_predict` and :func:`_update` are those two
+functions' operations, in their order, without their argument handling (a third of their time; rgbd
+runs five of them a frame); ``tests/test_ct_kalman.py`` checks them bit for bit against filterpy.
 """
 
 from __future__ import annotations
@@ -26,12 +28,30 @@ from dataclasses import dataclass
 
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
-from filterpy.kalman import predict as kf_predict
-from filterpy.kalman import update as kf_update
+from numpy import dot
 
 from tracker.params import param, validate
 
 H_MATRIX = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])  # eq. (6)
+_EYE4 = np.eye(4)
+
+
+def _predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """filterpy.kalman.predict(x, P, F, Q) with its defaults (u = 0, B = 1, alpha = 1)."""
+    return dot(F, x) + dot(1, 0), dot(dot(F, P), F.T) + Q
+
+
+def _update(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """filterpy.kalman.update(x, P, z, R, H) for a 1-D state and a measurement of H's rows."""
+    y = z - dot(H, x)
+    S = dot(dot(H, P), H.T) + R
+    try:
+        K = dot(dot(P, H.T), np.linalg.inv(S))
+    except np.linalg.LinAlgError:  # a singular S (α = 0 and a degenerate P): filterpy's fallback
+        K = dot(dot(P, H.T), 1.0 / S)
+    x = x + dot(K, y)
+    I_KH = _EYE4 - dot(K, H)
+    return x, dot(dot(I_KH, P), I_KH.T) + dot(dot(K, R), K.T)
 
 
 @dataclass(frozen=True)
@@ -103,7 +123,7 @@ class CentreKalman:
         beta = self.params.beta if beta is None else float(beta)
         if not beta >= 0.0:
             raise ValueError(f"Kalman predict: expected beta >= 0, got {beta}")
-        self.x, self.P = kf_predict(self.x, self.P, self.F, beta * self.Q)
+        self.x, self.P = _predict(self.x, self.P, self.F, beta * self.Q)
         self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
         return float(self.x[0]), float(self.x[1])
 
@@ -113,6 +133,6 @@ class CentreKalman:
         if not alpha >= 0.0:
             raise ValueError(f"Kalman correct: expected alpha >= 0, got {alpha}")
         z = np.array([float(z_xy[0]), float(z_xy[1])])
-        self.x, self.P = kf_update(self.x, self.P, z, alpha * self.R, H_MATRIX)
+        self.x, self.P = _update(self.x, self.P, z, alpha * self.R, H_MATRIX)
         self.x_post, self.P_post = self.x.copy(), self.P.copy()
         return float(self.x[0]), float(self.x[1])
