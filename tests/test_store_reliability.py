@@ -251,3 +251,28 @@ def test_processes_creating_one_fresh_store_at_once(tmp_path: Path) -> None:
     with Store(home) as s:
         assert sorted(x.name for x in s.list_sessions()) == ["race0", "race1", "race2"]
         assert all(s.revision(f"race{i}") == 20 for i in range(3))
+
+
+def test_a_second_store_in_the_process_keeps_the_first_ones_locks(tmp_path):
+    """Opening (and closing) another Store on the same file in this process must not drop the locks the
+    first one holds: fcntl locks are per process, so a plain open()/close() of the database file (the
+    header check) released them, and another process's last close then deleted the WAL and its index
+    under the first Store's connections ("disk I/O error" on the next connection; seen in the web tool
+    after an auto-tune, whose progress poll opened a second Store)."""
+    import threading
+
+    home = tmp_path / "home"
+    child = [sys.executable, "-c", f"from sessions.store import Store\nwith Store({str(home)!r}) as s: s.list_sessions()"]
+    first = Store(home)
+    first.list_sessions()
+    for _ in range(2):
+        with Store(home, check=False) as second:
+            second.list_sessions()
+        subprocess.run(child, check=True, cwd=REPO, timeout=120)
+    assert (home / "ctrack.db-wal").exists() and (home / "ctrack.db-shm").exists()  # ours are still open
+    seen: list[object] = []
+    thread = threading.Thread(target=lambda: seen.append(len(first.list_sessions())))  # a new connection
+    thread.start()
+    thread.join(60)
+    assert seen == [0]
+    first.close()

@@ -32,6 +32,14 @@ from sessions.store import schema
 T = TypeVar("T")
 
 _SQLITE_HEADER = b"SQLite format 3\x00"
+
+# Database files this process holds open through SQLite (real path -> open Database count). Closing
+# any other descriptor of such a file drops every POSIX lock SQLite holds on it in this process
+# (fcntl locks are per process), after which another process's last close deletes the WAL and its
+# index under our open connections ("disk I/O error", lost commits). So the header is read with
+# open() only while no Database of this process has the file open.
+_OPEN_IN_PROCESS: dict[str, int] = {}
+_OPEN_LOCK = threading.Lock()
 _BUSY_CODES = {sqlite3.SQLITE_BUSY, sqlite3.SQLITE_LOCKED}
 
 
@@ -68,8 +76,17 @@ class Database:
         # moment it is released while busy threads grab it (seconds of latency for one edit under load).
         # Reentrant, so a nested write still fails in SQLite with a clear error rather than deadlocking.
         self._write_lock = threading.RLock()
-        self._check_header()
-        self._open_and_migrate()
+        self._key = os.path.realpath(self.path)
+        with _OPEN_LOCK:
+            if not _OPEN_IN_PROCESS.get(self._key):
+                self._check_header()
+            _OPEN_IN_PROCESS[self._key] = _OPEN_IN_PROCESS.get(self._key, 0) + 1
+        self._registered = True
+        try:
+            self._open_and_migrate()
+        except BaseException:
+            self.close()
+            raise
 
     # ---- opening -------------------------------------------------------------------------------
 
@@ -263,3 +280,11 @@ class Database:
                 conn.close()
             except sqlite3.Error:
                 pass
+        with _OPEN_LOCK:
+            if getattr(self, "_registered", False):
+                self._registered = False
+                left = _OPEN_IN_PROCESS.get(self._key, 1) - 1
+                if left > 0:
+                    _OPEN_IN_PROCESS[self._key] = left
+                else:
+                    _OPEN_IN_PROCESS.pop(self._key, None)
