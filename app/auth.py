@@ -40,7 +40,7 @@ import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
-from urllib.parse import parse_qs, urlsplit
+from urllib.parse import parse_qs, parse_qsl, urlencode, urlsplit
 
 import viser
 import viser.infra._infra as _viser_infra
@@ -148,6 +148,13 @@ def _query_token(path: str) -> str | None:
     return values[0] if values else None
 
 
+def _without_token(path: str) -> str:
+    """``path`` with its ``token`` query parameter removed (the other parameters kept)."""
+    parts = urlsplit(path)
+    query = urlencode([(k, v) for k, v in parse_qsl(parts.query, keep_blank_values=True) if k != "token"])
+    return (parts.path or "/") + (f"?{query}" if query else "")
+
+
 def _cookie_token(headers: Headers) -> str | None:
     for header in headers.get_all("Cookie"):
         for part in header.split(";"):
@@ -173,7 +180,11 @@ def _guarded(policy: AccessPolicy, inner: Callable[[Any, Request], Any] | None) 
         setattr(connection, _ROLE_ATTR, role)
         response = inner(connection, request) if inner is not None else None
         if response is not None and url_token is not None:
-            # The page was opened with ?token=T: remember it for the websocket handshake that follows.
+            # The page was opened with ?token=T: remember it for the websocket handshake that follows,
+            # and send the browser on to the same page without it, so the token does not stay in the
+            # address bar (a presenter's screen is shared; issue #19 item 6).
+            response = Response(http.HTTPStatus.SEE_OTHER.value, "See Other",
+                                Headers({"Location": _without_token(request.path), "Content-Length": "0"}), b"")
             response.headers["Set-Cookie"] = f"{COOKIE}={url_token}; HttpOnly; SameSite=Strict; Path=/"
         return response
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import http.client
 import threading
 import time
 import urllib.error
@@ -14,6 +15,7 @@ import viser
 import websockets
 from viser._messages import ViewerCameraMessage
 
+from app import auth
 from app.auth import (
     COOKIE,
     AccessPolicy,
@@ -136,9 +138,16 @@ def test_http_needs_token_and_sets_cookie(guarded):
     base = f"http://127.0.0.1:{server.get_port()}/"
     assert _http(base)[0] == 401
     assert _http(base + "?token=wrong-token-000")[0] == 401
-    status, cookie = _http(base + f"?token={TOKEN}")
-    assert status == 200
+    # The page opened with ?token=T sets the cookie and sends the browser on to the URL without the
+    # token, so it does not stay in the address bar of a shared screen.
+    conn = http.client.HTTPConnection("127.0.0.1", server.get_port(), timeout=10)
+    conn.request("GET", f"/?token={TOKEN}")
+    r = conn.getresponse()
+    cookie = r.getheader("Set-Cookie")
+    assert r.status == 303 and r.getheader("Location") == "/"
+    conn.close()
     assert cookie is not None and cookie.startswith(f"{COOKIE}={TOKEN};") and "HttpOnly" in cookie
+    assert auth._without_token("/?a=1&token=x&b=2") == "/?a=1&b=2"
     assert _http(base, {"Cookie": f"{COOKIE}={TOKEN}"})[0] == 200
     # Static assets are behind the token too.
     assert _http(base + "index.html")[0] == 401

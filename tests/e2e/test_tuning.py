@@ -314,6 +314,8 @@ def test_viewer_follows_presenter_and_cannot_edit(browser, presenter_server, art
     viewer.goto(base + f"?token={VIEWER}")
     viewer.get_by_role("tab", name="Tune").wait_for(timeout=90_000)
     _close_toasts(viewer)
+    # The token is not left in the address bar (a presenter's screen is seen by everyone).
+    assert "token" not in presenter.url and "token" not in viewer.url, (presenter.url, viewer.url)
 
     # The viewer has no editing panels at all, and read-only tuning widgets.
     viewer.get_by_role("tab", name="Annotate").click()
