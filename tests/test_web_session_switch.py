@@ -172,3 +172,21 @@ def test_each_tab_has_its_own_session_and_cursor(ctx):
     for v in (a, b, c):
         ctx.views.pop(v.client.client_id, None)
         v.close()
+
+
+def test_run_numbers_go_on_when_a_session_is_opened_again(ctx):
+    """Issue #19 bug 8: run numbers restarted at #1 when a session was reopened."""
+    import re
+
+    def one_run() -> int:
+        st = ctx.tuning
+        st.run()
+        _wait_run(st, ctx.session_name)
+        return int(re.search(r"#(\d+)", st.current.label).group(1))
+
+    first = one_run()
+    ctx.open_session("mid")  # no tab has "short" open: closed, its run manager with it
+    ctx.open_session("short")
+    again = one_run()
+    assert again > first
+    assert again == max(r.id for r in ctx.store.list_runs("short"))

@@ -33,6 +33,12 @@ def ctx(tmp_path):
     _write(root / "bench" / "seqA")
     _write(root / "seqB")
     (root / "notaseq").mkdir()
+    # Recognised as PTB (its GT and frames.json) but without the rgb/ folder: cannot be opened, not offered.
+    ann_only = root / "ptb_annotations_only" / "bear"
+    ann_only.mkdir(parents=True)
+    (ann_only / "bear.txt").write_text("1,1,5,5,1\n")
+    (ann_only / "frames.json").write_text('{"imageTimestamp": [0], "depthTimestamp": [0], "imageFrameID": [1], '
+                                          '"depthFrameID": [1]}')
     _write(tmp_path / "outside" / "seqC")
     store = Store(tmp_path / "home")
     c = AppContext(ServeConfig(home=tmp_path / "home", data_roots=(root.resolve(),)), store)

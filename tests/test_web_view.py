@@ -398,3 +398,45 @@ def test_a_viewer_gets_no_editing_panel_and_its_forged_edits_are_refused(view) -
         tune.close()
     finally:
         server.stop()
+
+
+def test_box_fields_are_hidden_on_a_frame_with_no_box_and_buttons_name_their_hotkeys(panels) -> None:
+    """Issue #19 bug 8: x/y/w/h read 0 0 0 0 on a frame with no box; the buttons did not show their keys."""
+    from app.web.player_panel import NO_EDITS
+
+    view, player, annotate = panels
+    assert player.saved.content == NO_EDITS  # the Saved line has its place before the first edit
+    view.goto(3)
+    annotate.on_frame()
+    assert not annotate.xy.visible and not annotate.wh.visible and annotate.no_box.visible
+    assert "unlabelled" in annotate.no_box.content
+    view.ctx.gt.set_box(3, BoxXYWH(12, 14, 30, 20), view.author)
+    annotate.on_frame()
+    assert annotate.xy.visible and annotate.xy.value == (12.0, 14.0) and not annotate.no_box.visible
+    view.ctx.gt.set_absent(3, view.author)
+    annotate.on_frame()
+    assert not annotate.xy.visible and "absent" in annotate.no_box.content
+    assert annotate.flags.options == ("Absent (A)", "Occluded (O)", "Out of view (V)")
+    assert annotate.edit.options == ("Delete (Del)", "Keyframe (K)", "Undo (Ctrl+Z)", "Redo (Ctrl+Shift+Z)")
+    assert player.play.label == "Play (Space)"
+
+
+def test_a_viewers_annotate_tab_shows_the_frame_it_follows(view) -> None:
+    import viser
+
+    from app.web.context import PanelSpec
+    from app.web.player_panel import PlayerPanel
+
+    view.ctx.client_is_viewer = lambda _client: True
+    server = viser.ViserServer(port=0, verbose=False)
+    try:
+        client = _Client()
+        client.gui = server.gui
+        viewer = ClientView(view.ctx, client)  # type: ignore[arg-type]
+        notice = PanelSpec("player", "Annotate", 0, PlayerPanel).build(viewer)
+        viewer.panels.append(notice)
+        viewer.goto(4)
+        notice.on_frame()
+        assert notice.where.content == "**v** — frame **4** / 9"
+    finally:
+        server.stop()

@@ -58,7 +58,10 @@ class RunView:
     @property
     def label(self) -> str:
         r = self.run.request
-        return r.label or f"{r.tracker} #{self.run.generation} from {r.start}"
+        # The store's run number when stored: it goes on counting when the session is opened again
+        # (the generation restarts at 1 with every run manager).
+        number = self.run.store_id if self.run.store_id is not None else self.run.generation
+        return r.label or f"{r.tracker} #{number} from {r.start}"
 
 
 class StoreSink:
@@ -399,7 +402,7 @@ class TuningState:
     def metrics_markdown(self) -> str:
         cur = self.current
         if cur is None:
-            return "*No run yet.* Press **Run from frame** (or change a parameter after the first run)."
+            return "*No run yet.* Press **Run from start frame** (or change a parameter after the first run)."
         status = "done" if cur.done else ("failed: " + cur.run.error if cur.run.error else "running…")
         lines = [f"**{cur.label}** — {len(cur.records)}/{cur.run.n_frames} frames, {status}"]
         if cur.run.resumed_at is not None and cur.run.resumed_at > cur.run.request.start + 1:

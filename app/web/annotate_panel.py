@@ -11,6 +11,13 @@ from app.web.render import canvas_rect_to_box, canvas_to_frame, rect_touches_ban
 from sessions.store.types import UndoState
 from tracker.types import BoxXYWH
 
+RANGE_BUTTONS = {"Hold box to k": "hold", "Absent": "absent", "Occluded": "occluded"}
+# Button label (with its hotkey) -> action.
+MARK_BUTTONS = {"Absent (A)": "Absent", "Occluded (O)": "Occluded", "Out of view (V)": "Out of view"}
+EDIT_BUTTONS = {"Delete (Del)": "Delete", "Keyframe (K)": "Keyframe", "Undo (Ctrl+Z)": "Undo",
+                "Redo (Ctrl+Shift+Z)": "Redo"}
+
+
 class AnnotatePanel(Panel):
     """Draw (drag), adjust (fields, shift-click a corner), delete, absent/occluded/out of view, undo/redo."""
 
@@ -28,10 +35,23 @@ class AnnotatePanel(Panel):
             )
             self.xy = gui.add_vector2("x, y", (0.0, 0.0), step=1.0)
             self.wh = gui.add_vector2("w, h", (0.0, 0.0), step=1.0)
-            self.flags = gui.add_button_group("Mark", ("Absent", "Occluded", "Out of view"))
-            self.edit = gui.add_button_group("Edit", ("Delete", "Keyframe", "Undo", "Redo"))
+            # On a frame with no box the fields are hidden (they read 0 0 0 0 as if that were a box).
+            self.no_box = gui.add_markdown("", visible=False)
+            # Each button names its hotkey.
+            self.flags = gui.add_button_group("Mark", tuple(MARK_BUTTONS))
+            self.edit = gui.add_button_group("Edit", tuple(EDIT_BUTTONS))
             # Undo is shared by every tab on the session: say whose edit it would take back.
             self.undo_info = gui.add_markdown("")
+        with gui.add_folder("Range", expand_by_default=False):
+            gui.add_markdown("From this frame to frame *k*, in one edit (one undo step).")
+            n = max(view.ctx.n_frames, 1)
+            self.range_to = gui.add_number("To frame k", initial_value=0, min=0, max=n - 1, step=1)
+            self.range = gui.add_button_group("Over the range", tuple(RANGE_BUTTONS))
+
+        @self.range.on_click
+        @writes(view, "Not saved")
+        def _(ev) -> None:
+            self.over_range(RANGE_BUTTONS[ev.target.value])
 
         @self.xy.on_update
         @self.wh.on_update
@@ -53,12 +73,14 @@ class AnnotatePanel(Panel):
         @self.flags.on_click
         @writes(view, "Not saved")
         def _(ev) -> None:
-            {"Absent": self.absent, "Occluded": self.toggle_occluded, "Out of view": self.out_of_view}[ev.target.value]()
+            {"Absent": self.absent, "Occluded": self.toggle_occluded,
+             "Out of view": self.out_of_view}[MARK_BUTTONS[ev.target.value]]()
 
         @self.edit.on_click
         @writes(view, "Not saved")
         def _(ev) -> None:
-            {"Delete": self.delete, "Keyframe": self.keyframe, "Undo": self.undo, "Redo": self.redo}[ev.target.value]()
+            {"Delete": self.delete, "Keyframe": self.keyframe, "Undo": self.undo,
+             "Redo": self.redo}[EDIT_BUTTONS[ev.target.value]]()
 
         @view.client.scene.on_rect_select()
         def _(ev) -> None:
@@ -175,6 +197,17 @@ class AnnotatePanel(Panel):
         self._gt().delete(self.view.index, self.view.author)
         self._wrote(f"· deleted {self.view.index}")
 
+    def over_range(self, what: str) -> None:
+        """``hold`` (the box here, or the last one before, on every frame to k) or a range mark."""
+        v = self.view
+        k = int(self.range_to.value)
+        if what == "hold":
+            self._gt().hold_box(v.index, k, v.author)
+        else:
+            self._gt().mark_range(v.index, k, what, v.author)
+        lo, hi = sorted((v.index, k))
+        self._wrote(f"· {what} {lo}–{hi}")
+
     def undo(self) -> None:
         self._step(self._gt().undo(self.view.author, others=self.others()), "Undone", "undo")
 
@@ -199,12 +232,17 @@ class AnnotatePanel(Panel):
         ann = gt.get(self.view.index) if gt is not None else None
         self._syncing = True
         try:
-            if ann is not None and ann.box is not None:
+            has_box = ann is not None and ann.box is not None
+            if has_box:
                 self.xy.value = (round(ann.box.x, 2), round(ann.box.y, 2))
                 self.wh.value = (round(ann.box.w, 2), round(ann.box.h, 2))
             else:
                 self.xy.value = (0.0, 0.0)
                 self.wh.value = (0.0, 0.0)
+                what = "unlabelled" if ann is None else ("out of view" if ann.out_of_view else "absent")
+                self.no_box.content = f"*No box on this frame ({what}): drag on the image to draw one.*"
+            self.xy.visible = self.wh.visible = has_box
+            self.no_box.visible = not has_box
         finally:
             self._syncing = False
 
@@ -213,6 +251,7 @@ class AnnotatePanel(Panel):
         self.show_undo_state()
 
     def on_session(self) -> None:
+        self.range_to.max = max(self.view.ctx.n_frames - 1, 0)
         self.on_frame()
         self.show_undo_state()
 

@@ -389,7 +389,21 @@ class ViewerNotice(Panel):
 
     def __init__(self, view: ClientView, what: str) -> None:
         super().__init__(view)
+        # In place of the player: where the presenter is (a viewer's Annotate tab had no frame number).
+        self.where = view.client.gui.add_markdown("") if what == "player" else None
         view.client.gui.add_markdown(f"*View only ({what}): this tab follows the presenter.*")
+        self.on_frame()
+
+    def on_frame(self) -> None:
+        if self.where is None:
+            return
+        v = self.view
+        n = v.ctx.n_frames
+        self.where.content = (f"**{v.ctx.session_name}** — frame **{v.index}** / {n - 1}" if n
+                              else "**No session open.**")
+
+    def on_session(self) -> None:
+        self.on_frame()
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ from sessions.store.types import Origin
 from tracker.types import BoxXYWH
 
 NO_EDITS = "*No edits in this tab yet*"
+PLAY, PAUSE = "Play (Space)", "Pause (Space)"  # the button names its hotkey
 
 
 def _fmt_box(box: BoxXYWH) -> str:
@@ -32,7 +33,7 @@ class PlayerPanel(Panel):
         # Holds its line from the start (it appearing with the first edit shifted the player down).
         self.saved = gui.add_markdown(NO_EDITS)
         self.buttons = gui.add_button_group("Step", ("First", "−10", "◀", "▶", "+10", "Last"))
-        self.play = gui.add_button("Play", icon=None)
+        self.play = gui.add_button(PLAY, icon=None)
         n = max(view.ctx.n_frames, 1)
         self.slider = gui.add_slider("Frame", min=0, max=n - 1, step=1, initial_value=0)
         self.zoom = gui.add_checkbox("Zoom on box (M)", initial_value=False)
@@ -102,7 +103,7 @@ class PlayerPanel(Panel):
             self.playing = False
             return
         self.playing = True
-        self.play.label = "Pause"
+        self.play.label = PAUSE
         self._play_thread = threading.Thread(target=self._play_loop, name=f"play-{self.view.author}", daemon=True)
         self._play_thread.start()
 
@@ -128,7 +129,7 @@ class PlayerPanel(Panel):
         finally:
             v.ctx.latency.add_playback(sent, time.perf_counter() - t_start)
             self.playing = False
-            self.play.label = "Play"
+            self.play.label = PLAY
 
     def on_frame(self) -> None:
         v, ctx = self.view, self.view.ctx

@@ -19,7 +19,7 @@ from app.web.zipimport import client_facing
 from sessions.errors import DatasetError
 from sessions.gtio import FORMATS as EXPORT_FORMATS_ALL
 from sessions.gtio import export_gt as _export
-from sessions.readers import detect_format
+from sessions.readers import detect_format, open_sequence
 from sessions.store import Store, validate_name
 
 DEMO_SESSION = "demo"
@@ -36,8 +36,11 @@ def session_names(ctx: AppContext) -> tuple[str, ...]:
 
 
 def _is_sequence(path: Path) -> bool:
+    """Whether ``path`` is a sequence that opens: recognised *and* readable (a PTB annotations-only
+    folder is recognised, but has no rgb/ to open; it was offered and then refused)."""
     try:
         detect_format(path)
+        open_sequence(path)  # ~10 ms: reads the listing and the GT, no image
         return True
     except (DatasetError, OSError, ValueError):
         return False

@@ -67,9 +67,9 @@ def test_step_buttons_and_play_button(tab: Tab) -> None:
     for name, want in (("▶", 1), ("+10", 11), ("◀", 10), ("Last", 299), ("−10", 289), ("First", 0)):
         tab.click_button(name)
         tab.wait_frame(want)
-    tab.click_button("Play")
+    tab.click_button("Play (Space)")
     wait_for(lambda: tab.frame() >= 10, "playback advances")
-    tab.click_button("Pause")  # the same button, relabelled while playing
+    tab.click_button("Pause (Space)")  # the same button, relabelled while playing
 
     def paused() -> int | None:
         f = tab.frame()
@@ -78,7 +78,7 @@ def test_step_buttons_and_play_button(tab: Tab) -> None:
 
     stopped = wait_for(paused, "playback pauses")
     assert 10 <= stopped < 299
-    tab.page.get_by_role("button", name="Play", exact=True).first.wait_for(timeout=10000)
+    tab.page.get_by_role("button", name="Play (Space)", exact=True).first.wait_for(timeout=10000)
     tab.click_button("First")
     tab.wait_frame(0)
 
@@ -240,7 +240,7 @@ def test_propagate_backward_and_accept(tab: Tab, server, artifacts: Path) -> Non
     assert last.n_frames == 6 and last.description == "accept rgbd frames 114-119"
     tab.page.get_by_text(re.compile(r"Undo: accept rgbd frames 114-119 by tab-\d+")).first.wait_for(timeout=10000)
     # Undo is one step: the six frames go back to their imported boxes together.
-    tab.click_button("Undo")
+    tab.click_button("Undo (Ctrl+Z)")
     wait_for(lambda: all(stored(server.home, i).origin is Origin.IMPORTED for i in range(114, 120)), "undo of the accept")
 
 
@@ -248,18 +248,18 @@ def test_occluded_out_of_view_and_delete_buttons(tab: Tab, server, artifacts: Pa
     tab.goto_frame(80)
     before = stored(server.home, 80)
     assert before is not None and before.box is not None and not before.occluded
-    tab.click_button("Occluded")
+    tab.click_button("Occluded (O)")
     wait_for(lambda: (a := stored(server.home, 80)).occluded and a.box == before.box, "frame 80 occluded")
     wait_for(lambda: "occluded" in tab.status_text(), "status shows occluded")
     tab.page.get_by_text(re.compile(r"Undo: frame 80 occluded by tab-\d+")).first.wait_for(timeout=10000)
-    tab.click_button("Occluded")  # a toggle
+    tab.click_button("Occluded (O)")  # a toggle
     wait_for(lambda: not stored(server.home, 80).occluded, "frame 80 no longer occluded")
-    tab.click_button("Out of view")
+    tab.click_button("Out of view (V)")
     wait_for(lambda: (a := stored(server.home, 80)).box is None and a.out_of_view, "frame 80 out of view")
     wait_for(lambda: "out of view" in tab.status_text(), "status shows out of view")
     tab.shot(artifacts, "17-out-of-view")
     # Delete clears the label (the imported neighbours are not keyframes, so nothing refills it).
-    tab.click_button("Delete")
+    tab.click_button("Delete (Del)")
     wait_for(lambda: stored(server.home, 80) is None, "frame 80 unlabelled in the store")
     wait_for(lambda: "unlabelled" in tab.status_text(), "status shows unlabelled")
     tab.page.get_by_text(re.compile(r"Undo: delete frame 80 by tab-\d+")).first.wait_for(timeout=10000)
