@@ -166,6 +166,43 @@ class Annotator:
 
         return self._commit({frame: make}, f"delete frame {frame}", author)
 
+    def hold_box(self, frame: int, to_frame: int, author: str) -> int:
+        """Copy the box of ``frame`` (a keyframe's, or the nearest labelled box before it) onto every
+        frame up to ``to_frame`` (either direction), as keyframes; one edit. Frames on the way that
+        hold a box of their own are overwritten: it is what "hold the last box" means."""
+        self._check(to_frame)
+        ann = self.get(frame)
+        box = ann.box if ann is not None and ann.box is not None else None
+        if box is None:
+            before = [i for i, a in self.all().items() if i < frame and a.box is not None]
+            if not before:
+                raise ValueError(f"frame {frame} has no box to hold, and no frame before it has one")
+            box = self.get(max(before)).box
+        lo, hi = sorted((frame, to_frame))
+        label = Label(box, False, False, Origin.DRAWN, True)
+        return self._commit({f: _constant(label) for f in range(lo, hi + 1)},
+                            f"hold box over frames {lo}-{hi}", author)
+
+    def mark_range(self, lo: int, hi: int, what: str, author: str) -> int:
+        """Mark frames ``lo..hi`` (inclusive, either order) ``absent``, ``out of view`` or ``occluded``
+        (the last keeps each frame's box, and needs one on every frame); one edit."""
+        lo, hi = sorted((lo, hi))
+        self._check(lo)
+        self._check(hi)
+        if what in ("absent", "out of view"):
+            label = Label(None, False, what == "out of view", Origin.DRAWN, True)
+            makers: dict[int, FrameMaker] = {f: _constant(label) for f in range(lo, hi + 1)}
+        elif what == "occluded":
+            def make(cur: Annotation | None, f: int) -> Label:
+                if cur is None or cur.box is None:
+                    raise ValueError(f"frame {f} has no box to flag occluded (range {lo}-{hi}); draw one first")
+                return dataclasses.replace(cur.label, occluded=True, keyframe=True, origin=_touched(cur.origin))
+
+            makers = {f: (lambda cur, f=f: make(cur, f)) for f in range(lo, hi + 1)}
+        else:
+            raise ValueError(f"range mark {what!r}: expected absent, out of view or occluded")
+        return self._commit(makers, f"frames {lo}-{hi} {what}", author)
+
     def accept(self, proposals: Iterable[ProposedBox], tracker: str, author: str) -> int:
         """Accepted tracker proposals, as keyframes with origin ``proposed-accepted``; one edit."""
         labels = {p.index: Label(p.box, False, False, Origin.PROPOSED_ACCEPTED, True) for p in proposals}

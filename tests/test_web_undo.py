@@ -64,3 +64,23 @@ def test_edits_of_no_open_tab_are_anyones_and_the_cli_stays_linear(gt):
     # No others given (the CLI): the session's newest entry, whoever made it: here A's undo.
     assert gt.undo("cli").frames == (4,) and box(gt, 4) == BoxXYWH(1, 1, 4, 4)
     assert gt.undo("cli").frames == (5,) and gt.get(5) is None
+
+
+def test_hold_last_box_and_mark_a_range_are_one_edit_each(gt):
+    """Issue #19, missing: hold the last box forward to frame k; mark a range absent/occluded in one action."""
+    gt.set_box(2, BoxXYWH(1, 1, 4, 4), A)
+    rev = gt.revision
+    gt.hold_box(6, 9, A)  # frame 6 has no box: the last one before it (frame 2) is held
+    assert [box(gt, f) for f in range(6, 10)] == [BoxXYWH(1, 1, 4, 4)] * 4 and gt.revision == rev + 1
+    assert all(gt.get(f).keyframe for f in range(6, 10))
+    gt.mark_range(12, 10, "absent", A)  # either order
+    assert all(gt.get(f).box is None for f in (10, 11, 12)) and gt.revision == rev + 2
+    gt.mark_range(6, 8, "occluded", A)
+    assert all(gt.get(f).occluded for f in (6, 7, 8)) and not gt.get(9).occluded
+    with pytest.raises(ValueError, match=r"frame 10 has no box to flag occluded \(range 9-10\)"):
+        gt.mark_range(9, 10, "occluded", A)
+    assert not gt.get(9).occluded  # refused as a whole
+    entry = gt.undo(A, others={B})
+    assert entry.frames == (6, 7, 8) and not gt.get(7).occluded  # one undo step
+    with pytest.raises(ValueError, match="no box to hold"):
+        gt.hold_box(0, 3, A)

@@ -15,6 +15,7 @@ from app.tuning.access import for_editors
 from app.tuning.state import TuningEvent, TuningState
 from app.web import render
 from app.web.context import ClientView, Panel
+from app.web.timeline_panel import TimelinePanel
 from tracker.feedback import Cell
 
 def _inset(html: str) -> str:
@@ -106,7 +107,12 @@ class FeedbackPanel(Panel):
             if frame is not None:
                 view.goto(frame, t0=t0)
 
-        view.band = self.band
+        # The labelling timeline (Annotate tab), when there, keeps the band and shows this one under its own.
+        timeline = next((p for p in view.panels if isinstance(p, TimelinePanel)), None)
+        if timeline is not None:
+            timeline.other_band = self.band
+        else:
+            view.band = self.band
         self._unlisten = self.state.listen(self._on_state)
         self.refresh_all()
 

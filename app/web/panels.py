@@ -24,12 +24,15 @@ from app.web.player_panel import PlayerPanel, player_of, saved, writes
 from app.web.propagate_panel import PropagatePanel, ProposalLayer, default_propagator, proposals_text
 from app.web.review_panel import ReviewPanel
 from app.web.session_panel import SessionPanel, short_path
+from app.web.timeline_panel import TimelinePanel
 
 __all__ = ["AnnotatePanel", "PlayerPanel", "PropagatePanel", "ProposalLayer", "ReviewPanel", "SessionPanel",
+           "TimelinePanel",
            "default_propagator", "panel_events", "player_of", "proposals_text", "saved", "short_path",
            "undo_text", "writes"]
 
 register_panel(PanelSpec("player", "Annotate", 0, PlayerPanel))
+register_panel(PanelSpec("timeline", "Annotate", 5, TimelinePanel, viewer_safe=True))
 register_panel(PanelSpec("annotate", "Annotate", 10, AnnotatePanel))
 register_panel(PanelSpec("propagate", "Annotate", 20, PropagatePanel))
 register_panel(PanelSpec("review", "Review", 30, ReviewPanel))

@@ -29,6 +29,11 @@ class ProposalLayer:
             return []
         return [BoxDraw(p.box, COLOUR_PROPOSAL, f"{result.tracker} proposal", label_below=True)]
 
+    def proposal_frames(self) -> tuple[int, ...]:
+        """The frames with a pending proposal (the labelling timeline shows them)."""
+        result = self.panel.result
+        return tuple(p.index for p in result.proposals) if result is not None else ()
+
 
 def default_propagator(names: list[str], has_depth: bool) -> str:
     """The tracker "Propagate" starts with: the paper's RGB-D tracker where there is depth (on the
