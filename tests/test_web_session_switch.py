@@ -85,7 +85,8 @@ def _check_is(ctx: AppContext, name: str) -> None:
             for i in (0, n - 1):
                 rec = next((r for r in cur.records if r.index == i), None) if cur is not None else None
                 want_box = [] if rec is None or rec.box_xywh is None else [tuple(rec.box_xywh)]
-                assert [tuple(b.box) for b in layer.boxes(SimpleNamespace(ctx=ctx), i)] == want_box  # type: ignore[arg-type]
+                drawn = layer.boxes(SimpleNamespace(ctx=ctx), i)  # type: ignore[arg-type]
+                assert [tuple(b.box) for b in drawn] == want_box
     cur = st.current
     assert cur is None or cur.run.n_frames <= n
 
