@@ -26,13 +26,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from sessions.atomic import write_text_atomic
 from sessions.errors import DatasetError, StoreError
 from sessions.frames import GTState, Sequence
 from sessions.readers._common import not_a_file, parse_box_lines, parse_json, read_text_lines, shown_value
@@ -235,24 +234,9 @@ def _atomic_write(path: Path, text: str) -> None:
     if path.is_dir():
         raise StoreError(f"{path}: is a folder; give the GT file's name (e.g. {path / 'groundtruth.txt'})")
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        write_text_atomic(path, text, newline="\n")
     except OSError as err:
-        raise StoreError(f"{path}: cannot write the GT file ({err.strerror or err}: {err.filename})") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException as err:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        if isinstance(err, OSError):
-            raise StoreError(f"{path}: cannot write the GT file ({err.strerror or err})") from None
-        raise
+        raise StoreError(f"{path}: cannot write the GT file ({err.strerror or err})") from None
 
 
 def write_gt(

@@ -6,11 +6,10 @@ format ctrack reads is 0-based. ``origin`` is the dataset's ``Sequence.gt_origin
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 
+from sessions.atomic import write_text_atomic
 from sessions.errors import DatasetError
 from sessions.readers._common import not_a_file, parse_box_lines, read_text_lines
 from tracker.types import BoxXYWH
@@ -29,17 +28,7 @@ def _fmt(v: float) -> str:
 
 def write_results(path: Path, boxes: Iterable[BoxXYWH | None], origin: int) -> None:
     """Write atomically (temp file + rename) so a crashed run never leaves a half file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            for box in boxes:
-                f.write(format_line(box, origin) + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomic(path, "".join(format_line(box, origin) + "\n" for box in boxes))
 
 
 def read_results(path: Path, origin: int, n_frames: int | None = None) -> list[BoxXYWH | None]:

@@ -14,13 +14,12 @@ several parameter sets (a sweep) gets one curve per set.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 from app.report.records import ResultsRecord, records_from_run_records, records_from_runs
+from sessions.atomic import write_text_atomic
 from sessions.evaluate import PROTOCOLS
 
 RUN_PREFIX = "run:"
@@ -82,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     records = load_inputs(args.inputs, args.home)
     ev = evaluate_records(records, args.protocol)
-    _write_atomic(args.out, render_html(ev, args.title))
+    write_text_atomic(args.out, render_html(ev, args.title))
     if args.pdf is not None:
         write_pdf(ev, args.pdf, args.title)
     print(f"report: {len(ev.names)} tracker(s) × {len(ev.sequences)} sequence(s) -> {args.out}"
@@ -90,14 +89,3 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
