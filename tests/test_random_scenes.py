@@ -90,6 +90,8 @@ def test_every_factor_value_is_drawn_and_ranges_hold() -> None:
     for d in draws:
         assert 0.5 <= d.scale_end <= 2.0
         assert (d.scale_end == 1.0) == (d.motion != "towards-away")
+        if d.motion == "towards-away":
+            assert abs(np.log(d.scale_end)) >= np.log(1.25) - 1e-9
         assert d.shake_deg == 0 or 0.15 <= d.shake_deg <= 0.8
         for o in d.occlusions:
             assert o.kind in ("full", "partial") and o.side in ("left", "right", "top", "bottom")
@@ -106,7 +108,9 @@ def _check_towards_away(seq: RandomSequence) -> None:
     z = np.array(seq.target_depth_m)
     # The box scales ∝ 1/z: by scale_end from frame 0 to the end of the approach.
     assert z[0] / z[-1] == pytest.approx(seq.draw.scale_end, rel=0.02)
-    assert abs(np.log(seq.draw.scale_end)) >= np.log(1.25) - 1e-9 or z[0] / 0.6 < 1.25 * z[0] / 1.0
+    first, last = seq.ground_truth[0].box_xywh, seq.ground_truth[-1].box_xywh
+    assert first is not None and last is not None
+    assert np.sqrt(last.w * last.h / (first.w * first.h)) == pytest.approx(seq.draw.scale_end, rel=0.2)
 
 
 def _check_size(seq: RandomSequence) -> None:
