@@ -287,8 +287,11 @@ class Prefetch:
             self.close()
 
     def close(self) -> None:
-        """Stop decoding (the thread ends within its next frame)."""
+        """Stop decoding and wait for the thread to finish the frame it is on: a thread still inside a
+        decoder when the interpreter exits can abort the process."""
         self._closed.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout=30)
 
 
 @dataclass(frozen=True)

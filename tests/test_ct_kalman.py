@@ -189,3 +189,13 @@ def test_the_centre_filter_computes_what_filterpy_does_bit_for_bit():
         kf.correct((1.0, 2.0), 0.0)
         x, P = update(x, P, np.array([1.0, 2.0]), 0.0 * kf.R, H_MATRIX)
     assert np.array_equal(kf.x, x, equal_nan=True) and np.array_equal(kf.P, P, equal_nan=True)
+
+
+@pytest.mark.parametrize("dt, q", [(1.0, 16.0), (0.5, 1.0), (2.3, 0.37), (0.01, 1e4)])
+def test_the_process_noise_is_filterpys_white_noise_matrix(dt, q):
+    from filterpy.common import Q_discrete_white_noise
+
+    from tracker.kalman import KalmanParams, process_noise
+
+    want = Q_discrete_white_noise(dim=2, dt=dt, var=q, block_size=2, order_by_dim=False)
+    assert np.array_equal(process_noise(KalmanParams(dt=dt, q=q)), want)

@@ -162,3 +162,16 @@ def test_grid_step_reads_at_most_the_bound():
     for n_px, max_px in [(101, 100), (40001, 10000), (104720, 40000), (307200, 40000)]:
         k = grid_step(n_px, max_px)
         assert k > 1 and n_px / k**2 <= max_px < n_px / (k - 1) ** 2
+
+
+def test_within_gate_is_the_float32_gate_test_pixel_for_pixel_at_its_edges():
+    from tracker.depth import gate_bounds, within_gate
+
+    rng = np.random.default_rng(3)
+    for z, gate in ((1.0, 0.3), (1.2345678, 0.3), (0.87654321, 0.25), (2.5, 0.05), (0.1, 0.3)):
+        lo, hi = gate_bounds(z, gate)
+        edges = np.concatenate([np.float32(b) + np.arange(-6, 7) * np.spacing(np.float32(b)) for b in (lo, hi)])
+        depth = np.concatenate([edges, rng.uniform(0.0, 4.0, 500), [0.0]]).astype(np.float32).reshape(1, -1)
+        want = (np.abs(depth - np.float32(z)) < gate).astype(np.uint8)
+        np.testing.assert_array_equal(within_gate(depth, z, gate), want)
+        assert want[0, :13].any() and not want[0, :13].all()  # the lower edge is inside the tested values

@@ -291,6 +291,43 @@ def box_slices(box_xywh: BoxXYWH, width: int, height: int) -> tuple[slice, slice
     return slice(y0, y1), slice(x0, x1)
 
 
+def _near(v: np.float32, z32: np.float32, gate: float) -> bool:
+    return bool(np.abs(np.full(1, v, np.float32) - z32)[0] < gate)
+
+
+def _step(v: np.float32, up: bool) -> np.float32:
+    return np.nextafter(v, np.float32(np.inf if up else -np.inf))
+
+
+def gate_bounds(z_m: float, gate_m: float) -> tuple[float, float]:
+    """The float32 interval [lo, hi] of depths d with ``|d − float32(z)| < gate`` as numpy evaluates it on a
+    float32 image (float32 subtraction and comparison), found by stepping float32 values from z ± gate.
+
+    That test is monotone in d, so it holds on exactly this interval, and ``cv2.inRange(depth, lo, hi)``
+    (one pass, uint8) gives the mask ``np.abs(depth − np.float32(z)) < gate`` does in three passes."""
+    if not gate_m > 0:
+        raise ValueError(f"gate_bounds: expected gate_m > 0, got {gate_m}")
+    z32 = np.float32(z_m)
+    bounds = []
+    for outward in (False, True):  # the lower bound moves outward downwards, the upper one upwards
+        g32 = np.float32(gate_m)
+        v = np.float32(z32 + g32) if outward else np.float32(z32 - g32)
+        if _near(v, z32, gate_m):
+            while _near(_step(v, outward), z32, gate_m):
+                v = _step(v, outward)
+        else:
+            while not _near(v, z32, gate_m):
+                v = _step(v, not outward)
+        bounds.append(float(v))
+    return bounds[0], bounds[1]
+
+
+def within_gate(depth_m: np.ndarray, z_m: float, gate_m: float) -> np.ndarray:
+    """uint8 0/1 mask of ``np.abs(depth_m − np.float32(z_m)) < gate_m`` for a float32 depth image,
+    computed with one ``cv2.inRange`` over :func:`gate_bounds` (the same pixels; 3× cheaper on a frame)."""
+    return cv2.bitwise_and(cv2.inRange(depth_m, *gate_bounds(z_m, gate_m)), 1)
+
+
 def median_valid_depth(depth_m: np.ndarray) -> float | None:
     """Median of the readings (> 0) in ``depth_m``, metres; None when there is none."""
     readings = depth_m[depth_m > 0.0]

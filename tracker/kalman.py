@@ -27,7 +27,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.common import Q_discrete_white_noise
 from numpy import dot
 
 from tracker.params import param, validate
@@ -90,9 +89,18 @@ def transition(dt: float) -> np.ndarray:
 
 
 def process_noise(params: KalmanParams) -> np.ndarray:
-    """Q for state order (x, y, ẋ, ẏ): white-noise acceleration per axis, variance q."""
-    # filterpy's block_size=2 interleaves as (x, y, ẋ, ẏ) when order_by_dim=False.
-    return Q_discrete_white_noise(dim=2, dt=params.dt, var=params.q, block_size=2, order_by_dim=False)
+    """Q for state order (x, y, ẋ, ẏ): white-noise acceleration per axis, variance q.
+
+    filterpy's ``Q_discrete_white_noise(dim=2, dt, var=q, block_size=2, order_by_dim=False)``, written
+    out (the same products, so the same bits): importing filterpy.common loads scipy.linalg, a quarter
+    of the start-up before the first tracked frame."""
+    dt = params.dt
+    per_axis = np.array([[0.25 * dt**4, 0.5 * dt**3], [0.5 * dt**3, dt**2]])  # (position, velocity) of one axis
+    q = np.zeros((4, 4))
+    for i, value in enumerate(per_axis.ravel()):  # filterpy's order_by_derivative: (x, y, ẋ, ẏ)
+        r, c = (i // 2) * 2, (i % 2) * 2
+        q[r : r + 2, c : c + 2] = np.eye(2) * value
+    return q * params.q
 
 
 class CentreKalman:

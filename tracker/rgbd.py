@@ -59,7 +59,7 @@ from typing import TypeVar
 import numpy as np
 
 from tracker import target_depth as td
-from tracker.ct import CTParams, GreyConversion, to_grey
+from tracker.ct import CTParams, Grey, GreyConversion, GreyFrame
 from tracker.ct_kalman import CTControls, CTDetail, CTKalmanParams, CTKalmanTracker
 from tracker.feedback import (
     ROW_CT_AWAY,
@@ -148,7 +148,7 @@ class FusionState:
 class Measured:
     """One frame's measurements, after both trackers and the probes ran: the decision's input."""
 
-    grey: np.ndarray
+    grey: Grey
     cdet: CTDetail
     vdet: VRVDetail
     """VR-V's result; after a surface-check reset, its position and depth are I_C(n+1) and the target's."""
@@ -198,6 +198,7 @@ class RGBDTracker(Tracker):
         self.params = params
         self.ct = CTKalmanTracker(params.ct_kalman, seed)
         self.vrv = VRVTracker(params.vrv, seed)
+        self.vrv.report_depth_hist = False  # s_hist is on metric depth (target_depth), not VR-V's histogram
         self._state: FusionState | None = None
 
     @property
@@ -220,7 +221,7 @@ class RGBDTracker(Tracker):
         self._state = FusionState(
             machine=MachineState(), actions=_START, prev_row=None, prev_vrv_xy=box.centre,
             last_good_xy=box.centre, ct_far_streak=0,
-            ref_score=self._score_at(to_grey(colour_bgr, self.params.ct_kalman.ct.grey), box),
+            ref_score=self._score_at(GreyFrame(colour_bgr, self.params.ct_kalman.ct.grey), box),
             ref_hist=ref_hist, good_hist=good_hist, depth0=z, depth_smooth=z, depth_at_loss=z, scale=1.0,
         )
         return StepResult(box)
@@ -238,7 +239,8 @@ class RGBDTracker(Tracker):
     def _measure(self, s: FusionState, colour_bgr: np.ndarray, depth_m: np.ndarray) -> Measured:
         """Both trackers, then the probes; the frame's evidence for Table 1 and the recovery test."""
         fb = self.params.feedback
-        grey = to_grey(colour_bgr, self.params.ct_kalman.ct.grey)  # once: CT's search, update and probes share it
+        # Once: CT's search, update and probes share it, each converting only the pixels it reads.
+        grey = GreyFrame(colour_bgr, self.params.ct_kalman.ct.grey)
         cdet = self.ct.step(colour_bgr, depth_m, self._controls(s.actions), grey=grey).detail
         vdet: VRVDetail = self.vrv.step(colour_bgr, depth_m).detail
         lost = s.machine.mode is not Mode.TRACKING
@@ -273,7 +275,7 @@ class RGBDTracker(Tracker):
         )
 
     def _probe_at_vrv(
-        self, s: FusionState, grey: np.ndarray, cdet: CTDetail, vdet: VRVDetail, lost: bool,
+        self, s: FusionState, grey: Grey, cdet: CTDetail, vdet: VRVDetail, lost: bool,
     ) -> tuple[XY, XY, float]:
         """``search_at_vrv``: while lost, or when d_CD ≥ ``search_at_vrv_px``, CT's classifier also looks
         where VR-V is (Section 3.2: VR-V is CT's reference) and takes that position if it scores
@@ -294,7 +296,7 @@ class RGBDTracker(Tracker):
                     self.ct.reset_kalman(at_vrv)
         return ct_meas, ct_xy, score
 
-    def _probe_at_depth(self, grey: np.ndarray, dense_xys: list[XY], ct_meas: XY, score: float) -> tuple[XY, float]:
+    def _probe_at_depth(self, grey: Grey, dense_xys: list[XY], ct_meas: XY, score: float) -> tuple[XY, float]:
         """While testing for recovery: the frozen classifier also looks where the target's depth is
         (neither VR-V, on the occluder, nor CT's wide search may look there)."""
         for dense_xy in dense_xys:
@@ -551,11 +553,11 @@ class RGBDTracker(Tracker):
         w, h = self.ct.core.box_size
         return BoxXYWH.from_centre(xy[0], xy[1], float(w), float(h)).clipped_to(self._frame_w, self._frame_h)
 
-    def _score_at(self, grey: np.ndarray, box: BoxXYWH) -> float:
+    def _score_at(self, grey: Grey, box: BoxXYWH) -> float:
         """CT's classifier response at ``box`` (its top-left, rounded)."""
         return self.ct.core.detect(grey, np.array([[int(round(box.x)), int(round(box.y))]]))[1]
 
-    def _search_around(self, grey: np.ndarray, xy: XY) -> tuple[XY, float]:
+    def _search_around(self, grey: Grey, xy: XY) -> tuple[XY, float]:
         """CT's classifier over γ0 around ``xy`` (VR-V's position, a depth candidate): best centre and score."""
         kp = self.params.ct_kalman
         gamma0 = kp.ct.search_radius_px

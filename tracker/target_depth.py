@@ -22,7 +22,7 @@ import math
 import cv2
 import numpy as np
 
-from tracker.depth import box_slices, grid_step
+from tracker.depth import box_slices, grid_step, within_gate
 from tracker.feedback import FeedbackParams
 from tracker.stats import median
 from tracker.types import BoxXYWH
@@ -120,9 +120,13 @@ def densest_boxes(
     the target sits at its depth too, and is the densest box while the target is half hidden."""
     if z is None:
         return []
-    mask = at_target_depth(depth_m, z, params).astype(np.float32)
+    if depth_m.dtype == np.float32:  # the same pixels as at_target_depth, in one pass (tracker.depth.within_gate)
+        mask = within_gate(depth_m, z, params.depth_gate_m)
+    else:
+        mask = at_target_depth(depth_m, z, params).astype(np.uint8)
     w, h = (max(1, int(round(v))) for v in box_wh)
-    counts = cv2.boxFilter(mask, -1, (w, h), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    # Counts of a 0/1 mask are exact integers whichever type holds it: the same float32 counts as before.
+    counts = cv2.boxFilter(mask, cv2.CV_32F, (w, h), normalize=False, borderType=cv2.BORDER_CONSTANT)
     peaks: list[tuple[float, float]] = []
     for _ in range(params.recover_depth_peaks):
         _, top, _, (cx, cy) = cv2.minMaxLoc(counts)
