@@ -274,16 +274,17 @@ class Engine:
 
 
 def _preload_forkserver() -> None:
-    """Local workers are forked from one server process that has imported Dask and ctrack's job code once,
-    instead of each importing them anew (spawn): a cluster starts in about a second, not one import per
-    worker, and a process that starts several clusters (a notebook, the tests) pays for the imports once.
+    """Local workers are forked from one server process that has imported Dask and ctrack's job code once
+    (:mod:`app.jobs.preload`) instead of each importing them anew (spawn): a cluster starts in about a
+    second, not one import per worker, and a process that starts several clusters (a notebook, the tests)
+    pays for the imports once.
 
     Only the first call in a process counts (the server then runs until the process ends). A worker the
     nanny restarts after a death is spawned as usual."""
     from distributed.utils import get_mp_context
 
     ctx = get_mp_context()  # under "forkserver": distributed sets its own (longer) preload list first
-    ctx.set_forkserver_preload(["distributed", "app.jobs.work"])
+    ctx.set_forkserver_preload(["distributed", "app.jobs.preload"])
 
 
 def _ctrack_environment() -> dict[str, str]:
