@@ -6,11 +6,13 @@ synthetic scenario written as ``synth:NAME`` or ``synth:NAME:SEED`` (rendered in
 
 from __future__ import annotations
 
+import atexit
 import json
 import os
 import queue
 import sys
 import threading
+import weakref
 from collections import abc
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -252,6 +254,7 @@ class Prefetch:
         self._closed = threading.Event()
         self._thread = threading.Thread(target=self._decode, name=f"prefetch {seq.name}", daemon=True)
         self._thread.start()
+        _LIVE.add(self)
 
     def __len__(self) -> int:
         return max(self.stop - self.start, 0)
@@ -297,6 +300,17 @@ class Prefetch:
 @dataclass(frozen=True)
 class _Failed:
     error: BaseException
+
+
+# Prefetches not iterated to the end (a run stopped by an error or Ctrl+C): stopped before the
+# interpreter finalises, since a daemon thread still inside a decoder then aborts the process.
+_LIVE: weakref.WeakSet[Prefetch] = weakref.WeakSet()
+
+
+@atexit.register
+def _close_prefetches() -> None:
+    for prefetch in list(_LIVE):
+        prefetch.close()
 
 
 def _progress(iterable: Any, **kwargs: Any) -> Any:

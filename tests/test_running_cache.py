@@ -132,3 +132,12 @@ def test_a_run_without_frames_given_decodes_on_a_thread_and_equals_a_cached_run(
     threaded = track(seq, "rgbd", seed=2)
     cached = track(seq, "rgbd", seed=2, frames=FrameCache(seq, max_bytes=None), start=0)
     assert threaded.boxes == cached.boxes
+
+
+def test_prefetches_left_unfinished_are_stopped_at_exit(seq):
+    import app.running as running
+
+    left = running.Prefetch(seq, 0, len(seq), ahead=2)
+    next(iter(left))  # a run that stopped early (an error, Ctrl+C) and never closed its source
+    running._close_prefetches()  # what atexit runs before the interpreter finalises
+    assert not left._thread.is_alive()
