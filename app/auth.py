@@ -35,6 +35,7 @@ import http
 import ipaddress
 import os
 import secrets
+import socket
 import threading
 import weakref
 from collections.abc import Callable
@@ -270,8 +271,34 @@ def role_of_client(server: viser.ViserServer, client: viser.ClientHandle) -> Rol
     return role
 
 
+WILDCARD_HOSTS = ("0.0.0.0", "::", "")
+
+
+def reachable_addresses(host: str) -> list[str]:
+    """Addresses a browser on another machine can use for a server bound to ``host``: ``host`` itself,
+    or for a wildcard bind, this machine's IPv4 addresses (the default route's first; 127.0.0.1 only
+    when there is no other), so the printed URL is not the loopback one nobody else can open."""
+    if host not in WILDCARD_HOSTS:
+        return [host]
+    found: list[str] = []
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.connect(("192.0.2.1", 9))  # TEST-NET-1: picks the outgoing interface, sends nothing
+            found.append(s.getsockname()[0])
+    except OSError:
+        pass
+    try:
+        found += [info[4][0] for info in socket.getaddrinfo(socket.gethostname(), None, socket.AF_INET)]
+    except OSError:
+        pass
+    out = [a for a in dict.fromkeys(found) if not ipaddress.ip_address(a).is_loopback and a != "0.0.0.0"]
+    return out or ["127.0.0.1"]
+
+
 def url_with_token(host: str, port: int, token: str | None) -> str:
-    """The URL to print for the user: includes ``?token=`` so the first visit sets the cookie."""
-    shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
+    """The URL to print for the user: includes ``?token=`` so the first visit sets the cookie; for a
+    wildcard ``host``, on this machine's first reachable address."""
+    shown = reachable_addresses(host)[0]
+    shown = f"[{shown}]" if ":" in shown else shown
     base = f"http://{shown}:{port}/"
     return base if token is None else f"{base}?token={token}"

@@ -67,7 +67,11 @@ def test_open_policy_refused_on_network_interface():
 
 
 def test_url_with_token():
-    assert url_with_token("0.0.0.0", 8080, "abc") == "http://127.0.0.1:8080/?token=abc"
+    # A wildcard bind prints an address other machines can open, not 127.0.0.1 (issue #19 item 6).
+    addrs = auth.reachable_addresses("0.0.0.0")
+    assert addrs and all(not a.startswith("127.") for a in addrs) or addrs == ["127.0.0.1"]
+    assert url_with_token("0.0.0.0", 8080, "abc") == f"http://{addrs[0]}:8080/?token=abc"
+    assert auth.reachable_addresses("192.168.1.5") == ["192.168.1.5"]
     assert url_with_token("127.0.0.1", 8080, None) == "http://127.0.0.1:8080/"
 
 

@@ -51,6 +51,10 @@ def create_server(config: Any, args: argparse.Namespace | None) -> Any:
         server = auth.create_server(config.host, config.port, policy, verbose=False)
     if args is not None:
         args.display_url = auth.url_with_token(config.host, server.get_port(), policy.token)
+        # A wildcard bind: the other addresses of this machine too (the URL line names the first).
+        for other in auth.reachable_addresses(config.host)[1:]:
+            print(f"ctrack serve: also reachable at {auth.url_with_token(other, server.get_port(), policy.token)}",
+                  file=sys.stderr, flush=True)
         if policy.viewer_token is not None:
             print(f"ctrack serve: viewers open {auth.url_with_token(config.host, server.get_port(), policy.viewer_token)}",
                   file=sys.stderr, flush=True)
