@@ -32,6 +32,8 @@ class PlayerPanel(Panel):
         self.status = gui.add_markdown("")
         # Holds its line from the start (it appearing with the first edit shifted the player down).
         self.saved = gui.add_markdown(NO_EDITS)
+        gui.add_markdown("*Keys: ← → step (Shift: 10), Space play, A absent, Ctrl+Z undo — **Ctrl+K** lists every "
+                         "command with its key.*")
         self.buttons = gui.add_button_group("Step", ("First", "−10", "◀", "▶", "+10", "Last"))
         self.play = gui.add_button(PLAY, icon=None)
         n = max(view.ctx.n_frames, 1)

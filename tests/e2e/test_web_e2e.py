@@ -43,6 +43,7 @@ def test_url_line_and_demo_opens(server, tab: Tab, artifacts: Path) -> None:
     assert len(url_lines) == 1 and url_lines[0].startswith("ctrack serve: session 'demo'")
     assert tab.frame() == 0
     assert "GT: box" in tab.status_text()  # the demo's own GT was imported
+    assert tab.page.get_by_text(re.compile(r"Ctrl\+K lists every command")).first.is_visible()  # on the first screen
     tab.shot(artifacts, "01-demo")
 
 
