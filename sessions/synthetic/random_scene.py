@@ -44,7 +44,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from sessions.frames import GTState
+from sessions.frames import Frame, GTState
+from sessions.readers.ctrack import write_sequence
 from sessions.synthetic.geometry import rasterise, rotation, rotations
 from sessions.synthetic.kinect import HEIGHT, WIDTH, KinectParams, bank_slice
 from sessions.synthetic.motion import pulse, scale_for_speed, smooth, smoothstep, sweep
@@ -68,13 +69,7 @@ from sessions.synthetic.scenarios import (
     _track_from_image_path,
     _wander,
 )
-from sessions.synthetic.sequence import (
-    _STREAM_MOTION,
-    RenderedFrame,
-    SyntheticSequence,
-    make_scenario,
-    write_scenario,
-)
+from sessions.synthetic.sequence import _STREAM_MOTION, RenderedFrame, SyntheticSequence, make_scenario
 from sessions.synthetic.textures import Texture
 from sessions.synthetic.tof import ToFParams, measure_tof_depth
 from tracker.params import to_dict
@@ -718,13 +713,20 @@ def scene_json(seq: RandomSequence) -> str:
 
 
 def write_random_scene(out_dir: Path | str, seed: int, frames: int | None = None, *, overwrite: bool = False,
-                       progress: Callable[[Iterator[Any], int], Iterable[Any]] | None = None) -> Path:
-    """Write scene ``seed`` like any scenario (:func:`write_scenario`) plus ``scene.json`` beside it."""
-    path = write_scenario(NAME, out_dir, seed=seed, frames=frames, overwrite=overwrite, progress=progress)
-    seq = make_scenario(NAME, seed, frames)
+                       progress: Callable[[Iterator[Frame], int], Iterable[Frame]] | None = None,
+                       texture_dir: Path | None = None) -> Path:
+    """Write scene ``seed`` as :func:`~sessions.synthetic.sequence.write_scenario` writes a scenario, plus
+    ``scene.json`` beside it (from the same built scene).
+
+    Args:
+        texture_dir: as for :func:`~sessions.synthetic.sequence.make_scenario`.
+    """
+    seq = make_scenario(NAME, seed, frames, texture_dir=texture_dir)
     assert isinstance(seq, RandomSequence)
-    (Path(path) / "scene.json").write_text(scene_json(seq), encoding="utf-8")
-    return Path(path)
+    stream: Iterable[Frame] = seq.frames() if progress is None else progress(seq.frames(), len(seq))
+    path = Path(write_sequence(out_dir, seq.name, seq.fps, stream, seq.flags, seq.source, overwrite=overwrite))
+    (path / "scene.json").write_text(scene_json(seq), encoding="utf-8")
+    return path
 
 
 FAMILIES[NAME] = ScenarioSpec(NAME, "randomised scene family: the seed draws motion, occlusions, exits, distractors, "
