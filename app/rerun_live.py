@@ -231,7 +231,7 @@ class RunStreamer:
         self._wake = threading.Event()  # something queued, or closing
         self._idle = threading.Event()  # nothing queued and nothing being sent
         self._idle.set()
-        self._pending: tuple[RunView, Any] | None = None
+        self._pending: tuple[RunView, Any, Any] | None = None  # (run, its manager, its session's tuning state)
         self._closed = False
         self._last_run: Any = None  # the Run object last queued: the bus reports a finished run more than once
         self._images: tuple[Any, Any] | None = None  # (frame list it was built for, JpegFrames)
@@ -239,8 +239,10 @@ class RunStreamer:
         self._thread = threading.Thread(target=self._work, name="rerun-stream", daemon=True)
         self._thread.start()
 
-    def _on_run_updated(self, _event: Event) -> None:
-        state = self.ctx.tuning
+    def _on_run_updated(self, event: Event) -> None:
+        # The tuning state whose run changed (each open session has its own); the server's current
+        # one when a publisher did not say.
+        state = event.data if hasattr(event.data, "manager") else self.ctx.tuning
         view = state.current if state is not None else None
         manager = state.manager if state is not None else None
         if view is None or manager is None or not view.done or not view.records:
@@ -249,7 +251,7 @@ class RunStreamer:
             if view.run is self._last_run:
                 return
             self._last_run = view.run
-            self._pending = (view, manager)
+            self._pending = (view, manager, state)
             self._idle.clear()
             self._wake.set()
 
@@ -281,20 +283,21 @@ class RunStreamer:
             self._images = (frames, JpegFrames(lambda i: frames[i], self.jpeg_quality))
         return self._images[1]
 
-    def recording_id(self, view: RunView, manager: Any) -> str:
+    def recording_id(self, view: RunView, manager: Any, session: str | None = None) -> str:
         """``<session>-run<N>``, N the run's id in the session store (its generation if not stored)."""
         run = view.run
         number = run.store_id if run.store_id is not None else run.generation
-        return f"{self.ctx.session_name or manager.seq.name}-run{number}"
+        return f"{session or self.ctx.session_name or manager.seq.name}-run{number}"
 
-    def _send(self, view: RunView, manager: Any) -> StreamedRun:
+    def _send(self, view: RunView, manager: Any, state: Any = None) -> StreamedRun:
         import rerun as rr
 
         from app.rerun_export import APP_ID, blueprint, log_run
 
         t0 = time.perf_counter()
         req = view.run.request
-        rid = self.recording_id(view, manager)
+        session = getattr(getattr(state, "ctx", None), "session_name", None)
+        rid = self.recording_id(view, manager, session)
         rec = rr.RecordingStream(APP_ID, recording_id=rid)
         rec.connect_grpc(self.grpc_url, default_blueprint=blueprint())
         try:
@@ -303,16 +306,16 @@ class RunStreamer:
                            metrics=view.score.score.summary() if view.score is not None else None,
                            iou=view.score.iou if view.score is not None else None,
                            images=self._frames_for(manager), where=f"rerun viewer {self.grpc_url}",
-                           before_frame=lambda: self._yield_to_tracker(manager))
+                           before_frame=lambda: self._yield_to_tracker(manager, state))
             rec.flush()
         finally:
             rec.disconnect()
         return StreamedRun(rid, len(view.records), n_fb, time.perf_counter() - t0)
 
-    def _yield_to_tracker(self, manager: Any) -> None:
+    def _yield_to_tracker(self, manager: Any, state: Any = None) -> None:
         """Pause while a run is queued or tracking: the person at the sliders waits for that run,
         the audience can wait for this one (both compete for the same two cores and the GIL)."""
-        state = self.ctx.tuning
+        state = state if state is not None else self.ctx.tuning
         # A manager replaced by a session change may report busy forever (a request queued when it
         # closed): only the live one is waited for.
         while not self._closed and manager.busy and state is not None and state.manager is manager:

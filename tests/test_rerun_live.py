@@ -374,6 +374,31 @@ def test_streamer_sends_each_run_once_newest_first_and_waits_for_the_tracker():
         viewer.stop()
 
 
+def test_a_run_on_a_session_other_than_the_servers_current_is_streamed_under_its_own_name():
+    """Each open session has its own tuning state (tabs open different sessions): the event names the
+    state whose run finished, and the streamer sends that run, named after that session."""
+    from app.rerun_live import RunStreamer
+    from app.running import track
+    from app.web.context import Event, EventBus, Topic
+    from sessions.synthetic import make_scenario
+
+    seq = make_scenario("note", seed=0, frames=30)
+    records = track(seq, "rgbd", seed=0).records
+    current, other = _State(_Manager(seq)), _State(_Manager(seq))
+    other.ctx = argparse.Namespace(session_name="other")
+    ctx = argparse.Namespace(bus=EventBus(), tuning=current, session_name="current")
+    viewer = ViewerProcess("127.0.0.1", 0, 0)
+    try:
+        streamer = RunStreamer(ctx, viewer.wait_ready().grpc_url)
+        other.current = _view(5, records)
+        ctx.bus.publish(Event(Topic.RUN_UPDATED, data=other))
+        assert streamer.wait_idle(60) and not streamer.errors
+        assert [s.recording_id for s in streamer.streamed] == ["other-run5"]
+        streamer.close()
+    finally:
+        viewer.stop()
+
+
 # ---------------------------------------------------------------------------------------------------
 # What the audience's viewer is given: a layout, and thresholds it can draw
 

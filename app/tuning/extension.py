@@ -42,7 +42,7 @@ def on_server(ctx: AppContext, server: Any) -> None:
                 for view in list(ctx.views.values()):
                     if view.ctx.state is session:
                         view.request_redraw()
-                ctx.bus.publish(Event(Topic.RUN_UPDATED, data=kind))
+                ctx.bus.publish(Event(Topic.RUN_UPDATED, data=state))  # which session's state
 
         state.listen(redraw)
         return state
