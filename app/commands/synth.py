@@ -20,6 +20,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace a sequence already in --out")
     p.add_argument("--list-factors", action="store_true",
                    help="random: print the factors a seed draws, their ranges and the table's bands")
+    p.add_argument("--textures", type=Path, default=None, metavar="DIR",
+                   help="cut the textures from the photographs (.jpg/.png, any depth) in DIR instead of the built-in "
+                   "procedural ones (default: $CTRACK_TEXTURES if set; table, bench, serve … read that variable)")
     p.set_defaults(run=run)
 
 
@@ -48,7 +51,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         # A full scenario renders for tens of seconds: a bar on a terminal, the plain stream otherwise.
         path = write(args.out, seed=args.seed, frames=args.frames, overwrite=args.overwrite,
-                     progress=lambda frames, total: _progress(frames, total=total, desc=f"synth {args.name}"))
+                     progress=lambda frames, total: _progress(frames, total=total, desc=f"synth {args.name}"),
+                     texture_dir=args.textures)
     except FileExistsError:
         # The CLI's one-line error (main() reports ValueError), with the flag instead of the API's keyword.
         raise ValueError(f"{args.out}: a sequence already exists here (use --overwrite to replace it)") from None

@@ -12,8 +12,10 @@ Scene
     and rotating smoothly (roll/yaw/pitch up to 4–40° by scenario); the **holder**, a near-uniform hand
     and forearm strip from just behind the target's lower half down and back towards the unseen body;
     and **occluders**, fronto-parallel textured boards 0.3–0.6 m in front of the target. Textures are
-    crops of real OTB frames (``$CTRACK_SHARED/data/sequences/*/img``, read in place, chosen by seed;
-    never copied into the repository), so CT sees natural low-frequency structure.
+    built in: procedural "dead leaves" images drawn from the seed (:mod:`sessions.synthetic.procedural`),
+    with the occlusion edges, flat and striped regions and colour variety of natural images, so CT sees
+    natural low-frequency structure; or crops of photographs from any folder (``texture_dir``,
+    ``$CTRACK_TEXTURES``), read in place and chosen by seed.
 
 Motion
     Image-space centre paths are smooth Gaussian-process samples (white noise convolved with a

@@ -62,7 +62,7 @@ from sessions.synthetic.kinect import (
     noise_bank,
 )
 from sessions.synthetic.motion import smoothstep
-from sessions.synthetic.textures import Texture, TextureSource, default_texture_dir
+from sessions.synthetic.textures import Texture, texture_source
 
 FloatArray = npt.NDArray[np.float64]
 #: (colour BGR, depth m, labels) of one rendered frame.
@@ -210,7 +210,7 @@ class RobotScene(Sequence):
         self._seed_words = (seed, zlib.crc32(b"robot"))
         rng = self._rng(_STREAM_LAYOUT)
         tex_rng = self._rng(_STREAM_TEXTURE)
-        textures = TextureSource(texture_dir if texture_dir is not None else default_texture_dir())
+        textures = texture_source(texture_dir)
 
         # Camera: above the box centre, pitched back by tilt so it looks at the centre.
         bw, bh = BOX_SIZE_M

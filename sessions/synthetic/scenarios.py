@@ -17,7 +17,7 @@ import numpy.typing as npt
 
 from sessions.synthetic.geometry import Intrinsics, PlaneView, rasterise, rotation, rotations, view_plane
 from sessions.synthetic.motion import pulse, scale_for_speed, smooth, smooth_noise, sweep
-from sessions.synthetic.textures import Texture, TextureSource
+from sessions.synthetic.textures import Texture, Textures
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -78,7 +78,7 @@ class SceneContext:
     cam: Intrinsics
     rng: np.random.Generator  # motion, timings, sizes
     tex_rng: np.random.Generator  # texture choice (a separate stream: textures differ by seed independently)
-    textures: TextureSource
+    textures: Textures
     # Random processes are drawn this long and cut to n, so the draws — and so the start of the
     # sequence, where trackers are initialised — do not depend on the requested length.
     n_draw: int

@@ -45,7 +45,7 @@ from sessions.synthetic.scenarios import (
     SceneContext,
     scenario_spec,
 )
-from sessions.synthetic.textures import TextureSource, default_texture_dir
+from sessions.synthetic.textures import texture_source
 from tracker.params import to_dict
 
 FPS = 30.0
@@ -110,7 +110,7 @@ class SyntheticSequence(Sequence):
         self.cam = self.kinect.intrinsics
         code = zlib.crc32(scenario.encode())
         self._seed_words = (seed, code)
-        textures = TextureSource(texture_dir if texture_dir is not None else default_texture_dir())
+        textures = texture_source(texture_dir)
         ctx = SceneContext(n, self.cam, self._rng(_STREAM_MOTION), self._rng(_STREAM_TEXTURE), textures,
                            spec.default_frames)
         self.scene: Scene = RECIPES[scenario](ctx)
@@ -351,21 +351,24 @@ def make_scenario(name: str, seed: int = 0, frames: int | None = None, *, kinect
         seed: non-negative; different seeds give different paths, textures and event timings.
         frames: length (default: the scenario's, as in the paper); at least ``MIN_FRAMES``.
         kinect: the sensor model (default: Kinect v1).
-        texture_dir: folder of OTB sequences to cut textures from (default: :func:`default_texture_dir`).
+        texture_dir: a folder of photographs to cut textures from (default: ``$CTRACK_TEXTURES`` if set, else
+            the built-in procedural textures; see :func:`sessions.synthetic.textures.texture_source`).
     """
     return SEQUENCE_TYPES.get(name, SyntheticSequence)(name, seed, frames, kinect=kinect, texture_dir=texture_dir)
 
 
 def write_scenario(name: str, out_dir: Path | str, seed: int = 0, frames: int | None = None, *,
                    overwrite: bool = False, colour_ext: str = ".jpg",
-                   progress: Callable[[Iterator[Frame], int], Iterable[Frame]] | None = None) -> Path:
+                   progress: Callable[[Iterator[Frame], int], Iterable[Frame]] | None = None,
+                   texture_dir: Path | None = None) -> Path:
     """Render a scenario into ``out_dir`` in ctrack's own layout (streamed, one frame in memory).
 
     Args:
         progress: wraps the frame stream (given it and the frame count), e.g. in a progress bar; it
             must yield the frames unchanged.
+        texture_dir: as for :func:`make_scenario`.
     """
-    seq = make_scenario(name, seed, frames)
+    seq = make_scenario(name, seed, frames, texture_dir=texture_dir)
     stream: Iterable[Frame] = seq.frames() if progress is None else progress(seq.frames(), len(seq))
     return write_sequence(out_dir, seq.name, seq.fps, stream, seq.flags, seq.source,
                           colour_ext=colour_ext, overwrite=overwrite)
