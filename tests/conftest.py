@@ -1,4 +1,11 @@
-"""Shared test fixtures: where the shared real data lives."""
+"""Shared test fixtures: where the shared real data lives, and what a test that needs it does without it.
+
+Real recordings (OTB, UvA, PTB annotations) are not in the repository: CI lays ``shared/`` beside the
+clone, ``CTRACK_SHARED`` points elsewhere. A test that reads them is marked ``@pytest.mark.shared_data``
+(or takes the ``shared_data`` fixture). Without the data such a test is skipped, all of them under one
+line of ``-ra``'s summary naming ``CTRACK_SHARED``; with ``CTRACK_REQUIRE_SHARED=1`` (``.ci/run`` sets
+it) it fails instead, so CI cannot pass by silently skipping them.
+"""
 
 from __future__ import annotations
 
@@ -15,10 +22,31 @@ OTB_DIR = SHARED_DATA / "sequences"
 OTB_NAMES = ("Coke", "Couple", "Suv", "Deer", "Crossing", "Football1")
 PTB_ANNOTATIONS = SHARED_DATA / "ptb_annotations_only"
 UVA_RGBD = SHARED_DATA / "rgbd" / "uva_cv2_person_turntable"
+REQUIRE_SHARED_ENV = "CTRACK_REQUIRE_SHARED"
+
+
+def shared_missing_reason() -> str | None:
+    """Why the shared data cannot be used, or None when it is there."""
+    if SHARED_DATA.is_dir():
+        return None
+    return f"real-data test: no shared data at {SHARED_DATA} (set CTRACK_SHARED to the folder holding data/)"
+
+
+def _require_shared() -> None:
+    reason = shared_missing_reason()
+    if reason is None:
+        return
+    if os.environ.get(REQUIRE_SHARED_ENV) == "1":
+        pytest.fail(f"{reason}; {REQUIRE_SHARED_ENV}=1 makes this a failure", pytrace=False)
+    pytest.skip(reason)  # raised here, so -ra folds every such skip into one line
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    if item.get_closest_marker("shared_data") is not None:
+        _require_shared()
 
 
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
-    if not SHARED_DATA.is_dir():
-        raise RuntimeError(f"shared data not found at {SHARED_DATA}; set CTRACK_SHARED")
+    _require_shared()
     return SHARED_DATA
