@@ -1,17 +1,21 @@
-"""Builders for small dataset folders in tmp_path, in each reader's layout (real text files where we have them,
-generated images around them), plus helpers to damage them."""
+"""Builders for small dataset folders in tmp_path, in each reader's layout, plus helpers to damage them.
+
+OTB folders are generated entirely; PTB folders are built around the real annotation files (frames.json,
+GT) under ../shared, so tests using :func:`make_ptb` are ``shared_data`` tests."""
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import shutil
+import zlib
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from tests.conftest import OTB_DIR, PTB_ANNOTATIONS
+from tests.conftest import PTB_ANNOTATIONS
 
 PTB_W, PTB_H = 640, 480
 
@@ -99,17 +103,33 @@ def make_ptb(tmp: Path, name: str, n_frames: int | None = None, *, rotated: bool
     return out
 
 
+# Frame sizes of the shared OTB sequences the store and reader tests imitate (SOURCES.md).
+OTB_SIZES = {"Couple": (320, 240), "Crossing": (360, 240), "Deer": (704, 400), "Football1": (352, 288)}
+
+
+@functools.lru_cache(maxsize=None)
+def _otb_scene(name: str) -> np.ndarray:
+    """A generated photograph-like image a little larger than ``name``'s frames (the frames pan over it)."""
+    from sessions.synthetic.procedural import dead_leaves
+
+    w, h = OTB_SIZES[name]
+    return dead_leaves(h + 40, w + 40, "mixed", np.random.default_rng(zlib.crc32(name.encode())))
+
+
 def otb_copy(tmp: Path, name: str, n_images: int | None = None, gt_text: str | None = None) -> Path:
-    """An OTB folder whose images are symlinks to the shared ones (first ``n_images``), with its own GT file."""
-    src = OTB_DIR / name
+    """An OTB-layout folder ``tmp/name`` of ``n_images`` (default 10) generated JPEGs at the size of the shared
+    sequence ``name`` (each frame a different view, so frames differ) and its own GT file: ``gt_text``, or
+    a box drifting one pixel a frame (1-based, comma-separated). Needs no shared data."""
+    n = 10 if n_images is None else n_images
+    w, h = OTB_SIZES[name]
+    scene = _otb_scene(name)
     out = tmp / name
     (out / "img").mkdir(parents=True)
-    images = sorted((src / "img").iterdir())[:n_images]
-    for p in images:
-        (out / "img" / p.name).symlink_to(p)
+    for i in range(n):
+        dx, dy = (3 * i) % 40, (2 * i) % 40
+        (out / "img" / f"{i + 1:04d}.jpg").write_bytes(jpg_bytes(scene[dy : dy + h, dx : dx + w]))
     if gt_text is None:
-        lines = (src / "groundtruth_rect.txt").read_text().splitlines()[: len(images)]
-        gt_text = "".join(line + "\n" for line in lines)
+        gt_text = "".join(f"{w // 3 + i},{h // 3 + i},{w // 6},{h // 4}\n" for i in range(n))
     (out / "groundtruth_rect.txt").write_text(gt_text)
     return out
 

@@ -11,6 +11,7 @@ from app.cli import main
 from sessions.frames import ABSENT, Frame, GroundTruth
 from sessions.readers import write_sequence
 from tests.conftest import OTB_DIR
+from tests.fixtures_readers import otb_copy
 
 
 def _tiny_sequence(tmp_path, n=6):
@@ -51,8 +52,11 @@ def test_track_with_init_box_and_absent_output(tmp_path):
 
 def test_otb_results_are_one_based(tmp_path):
     out = tmp_path / "r.txt"
-    assert main(["track", str(OTB_DIR / "Football1"), "--tracker", "static", "--out", str(out)]) == 0
-    gt_first = (OTB_DIR / "Football1" / "groundtruth_rect.txt").read_text().splitlines()[0]
+    # Football1's layout: 81 images, a TAB-separated GT covering 74 of them.
+    seq = otb_copy(tmp_path, "Football1", n_images=81,
+                   gt_text="".join(f"{153 + i}\t{105 + i}\t26\t43\n" for i in range(74)))
+    assert main(["track", str(seq), "--tracker", "static", "--out", str(out)]) == 0
+    gt_first = (seq / "groundtruth_rect.txt").read_text().splitlines()[0]
     lines = out.read_text().splitlines()
     assert len(lines) == 81  # one line per image, GT covers 74
     assert [float(v) for v in lines[0].split(",")] == [float(v) for v in gt_first.replace("\t", ",").split(",")]
@@ -128,6 +132,7 @@ def test_synth_same_seed_same_bytes_and_every_command_reads_it(tmp_path, capsys,
     assert json.loads(capsys.readouterr().out)["frames_scored"] == 30
 
 
+@pytest.mark.shared_data
 def test_table_static_on_every_shared_otb_sequence(capsys):
     """The issue's "done when": the static baseline over all shared OTB sequences, checked against SR and
     CLE computed here straight from the GT files (static box = GT row 1 in every frame)."""
@@ -171,6 +176,7 @@ def test_eval_human_table_names_every_metric(tmp_path, capsys):
     ]
 
 
+@pytest.mark.shared_data  # the real Couple, on which the default search moves the box > 4 px
 def test_track_params_file_is_applied(tmp_path, capsys):
     couple = str(OTB_DIR / "Couple")
     default, narrow = tmp_path / "default.txt", tmp_path / "narrow.txt"

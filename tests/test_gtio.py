@@ -125,12 +125,14 @@ def test_otb_cannot_hold_absent_frames(store: Store, tmp_path: Path) -> None:
         gtio.export_gt(store, "a", tmp_path / "gt.txt", "otb")
 
 
+@pytest.mark.shared_data
 def test_real_otb_file_matches_the_reader(store: Store, tmp_path: Path) -> None:
     seq = open_sequence(OTB_DIR / "Couple")  # TAB-separated GT
     labels = gtio.read_gt(OTB_DIR / "Couple" / "groundtruth_rect.txt", "otb", len(seq))
     assert [labels[i].box for i in range(len(seq))] == [g.box_xywh for g in seq.ground_truth]
 
 
+@pytest.mark.shared_data
 @pytest.mark.parametrize("name", PTB_NAMES)
 def test_real_ptb_files_round_trip_byte_for_byte(tmp_path: Path, name: str) -> None:
     folder = make_ptb(tmp_path / "data", name, distinct_images=False)

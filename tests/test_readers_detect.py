@@ -40,7 +40,12 @@ def test_formats_names() -> None:
     assert all(cls.format == name for name, cls in FORMATS.items())
 
 
-@pytest.mark.parametrize("fmt", sorted(BUILDERS))
+# Builders that read the shared real data (an OTB and a UvA sequence, PTB's annotation files).
+SHARED_BUILDERS = {"otb", "ptb", "uva"}
+
+
+@pytest.mark.parametrize("fmt", [pytest.param(f, marks=pytest.mark.shared_data) if f in SHARED_BUILDERS else f
+                                 for f in sorted(BUILDERS)])
 def test_detection_by_content(tmp_path: Path, fmt: str) -> None:
     folder = BUILDERS[fmt](tmp_path)
     assert detect_format(folder) == fmt
@@ -87,6 +92,7 @@ class DecodeCounter:
         monkeypatch.setattr(cv2, "imdecode", counting)
 
 
+@pytest.mark.shared_data
 def test_opening_decodes_nothing_and_iteration_decodes_one_frame_at_a_time(monkeypatch: pytest.MonkeyPatch) -> None:
     counter = DecodeCounter(monkeypatch)
     seq = open_sequence(OTB_DIR / "Suv")  # 945 frames
@@ -103,6 +109,7 @@ def test_opening_decodes_nothing_and_iteration_decodes_one_frame_at_a_time(monke
     assert ref() is None  # the reader keeps no reference to frames it has handed out
 
 
+@pytest.mark.shared_data
 def test_rgbd_frames_decode_colour_and_depth_only(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     vot = make_vot(tmp_path)
     ptb = make_ptb(tmp_path, "new_ex_occ4", n_frames=4)
@@ -121,6 +128,7 @@ def test_rgbd_frames_decode_colour_and_depth_only(tmp_path: Path, monkeypatch: p
         assert counter.calls - before == 4
 
 
+@pytest.mark.shared_data
 def test_every_shared_sequence_folder_is_covered() -> None:
     """Each folder under the shared data opens with the reader its per-format tests check (so a sequence added
     there without a test shows up here): OTB and the RGB-D recording open; PTB annotation sets detect as PTB."""

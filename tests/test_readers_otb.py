@@ -1,4 +1,4 @@
-"""OTB reader on every shared OTB sequence, and on broken copies of one."""
+"""OTB reader on every shared OTB sequence (shared_data), and on generated OTB folders and broken copies of them."""
 
 from __future__ import annotations
 
@@ -25,10 +25,12 @@ EXPECTED = {
 }
 
 
+@pytest.mark.shared_data
 def test_table_covers_every_shared_sequence() -> None:
     assert set(EXPECTED) == set(OTB_NAMES)
 
 
+@pytest.mark.shared_data
 @pytest.mark.parametrize("name", OTB_NAMES)
 def test_real_sequence(name: str) -> None:
     n_img, n_gt, size, first = EXPECTED[name]
@@ -46,6 +48,7 @@ def test_real_sequence(name: str) -> None:
     assert last.timestamp_s == pytest.approx((n_img - 1) / 30.0)
 
 
+@pytest.mark.shared_data
 def test_suv_greyscale_is_expanded_to_three_equal_channels() -> None:
     first = OTB_DIR / "Suv" / "img" / "0001.jpg"
     assert cv2.imread(str(first), cv2.IMREAD_UNCHANGED).ndim == 2  # the file really is 1-channel
@@ -54,6 +57,7 @@ def test_suv_greyscale_is_expanded_to_three_equal_channels() -> None:
     assert np.array_equal(img[..., 0], img[..., 1]) and np.array_equal(img[..., 1], img[..., 2])
 
 
+@pytest.mark.shared_data
 def test_football1_extra_frames_are_unlabelled() -> None:
     seq = open_sequence(OTB_DIR / "Football1")
     assert seq.ground_truth[73].state is GTState.BOX
@@ -114,7 +118,7 @@ def test_start_frame_and_second_target_options(tmp_path: Path) -> None:
     seq = OTBSequence(folder, gt_file="groundtruth_rect.2.txt", start_frame=3)
     assert len(seq) == 4
     assert [g.state for g in seq.ground_truth] == [GTState.BOX] * 2 + [GTState.UNLABELLED] * 2
-    np.testing.assert_array_equal(seq.load_colour(0), cv2.imread(str(OTB_DIR / "Deer" / "img" / "0003.jpg")))
+    np.testing.assert_array_equal(seq.load_colour(0), cv2.imread(str(folder / "img" / "0003.jpg")))
     with pytest.raises(ValueError, match="start_frame"):
         OTBSequence(folder, gt_file="groundtruth_rect.2.txt", start_frame=7)
 
@@ -140,5 +144,3 @@ def test_broken_images_raise_when_loaded(tmp_path: Path) -> None:
         seq.frame(2)
     with pytest.raises(DatasetError, match=r"img/0004\.jpg \(frame 3\): colour is 10x10 but earlier frames are 704x400"):
         seq.frame(3)
-    # The damaged copies never touched the shared originals.
-    assert (OTB_DIR / "Deer" / "img" / "0002.jpg").stat().st_size > 5000

@@ -34,10 +34,12 @@ EXPECTED = {
 }
 
 
+@pytest.mark.shared_data
 def test_table_covers_every_annotation_set() -> None:
     assert set(EXPECTED) == {p.name for p in PTB_ANNOTATIONS.iterdir() if p.is_dir()}
 
 
+@pytest.mark.shared_data
 @pytest.mark.parametrize("name", sorted(EXPECTED))
 def test_real_annotations(name: str) -> None:
     length, n_gt, n_nan, init, row1 = EXPECTED[name]
@@ -56,6 +58,7 @@ def test_real_annotations(name: str) -> None:
     assert ann.K is not None and ann.K[0, 0] == pytest.approx(575.8157496) and ann.K[1, 2] == 240
 
 
+@pytest.mark.shared_data
 def test_bear_front_nan_block_uses_line_numbers() -> None:
     # SOURCES.md: rows 41-45 are NaN,NaN,NaN,NaN,40 — column 5 repeats 40, the frames are 40..44 (0-based).
     ann = read_ptb_annotations(PTB_ANNOTATIONS / "bear_front")
@@ -64,6 +67,7 @@ def test_bear_front_nan_block_uses_line_numbers() -> None:
     )
 
 
+@pytest.mark.shared_data
 def test_annotations_only_folder_is_not_a_sequence() -> None:
     assert detect_format(PTB_ANNOTATIONS / "child_no1") == "ptb"
     with pytest.raises(DatasetError, match="rgb/ folder does not exist"):
@@ -76,6 +80,7 @@ def occ4(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return make_ptb(tmp_path_factory.mktemp("ptb"), "new_ex_occ4")
 
 
+@pytest.mark.shared_data
 def test_full_fixture_sequence(occ4: Path) -> None:
     seq = open_sequence(occ4)
     assert isinstance(seq, PTBSequence) and seq.format == "ptb" and seq.has_depth
@@ -94,6 +99,7 @@ def test_full_fixture_sequence(occ4: Path) -> None:
     assert f.colour_bgr.shape == (PTB_H, PTB_W, 3)
 
 
+@pytest.mark.shared_data
 def test_rotated_depth_is_decoded_to_metres(occ4: Path) -> None:
     seq = PTBSequence(occ4)
     assert seq.depth_rotated
@@ -107,6 +113,7 @@ def test_rotated_depth_is_decoded_to_metres(occ4: Path) -> None:
         assert depth[0, 0] == 0.0  # no reading stays 0
 
 
+@pytest.mark.shared_data
 def test_unrotated_copy_is_detected(tmp_path: Path, occ4: Path) -> None:
     plain = make_ptb(tmp_path, "new_ex_occ4", n_frames=4, rotated=False)
     seq = PTBSequence(plain)
@@ -117,6 +124,7 @@ def test_unrotated_copy_is_detected(tmp_path: Path, occ4: Path) -> None:
     assert forced.load_depth(3).max() != seq.load_depth(3).max()
 
 
+@pytest.mark.shared_data
 def test_rotation_is_decided_from_the_first_frame_with_readings(tmp_path: Path) -> None:
     # Frame 0 has no reading at all; frame 1 (stored as-is, not rotated) decides, whichever frame loads first.
     folder = make_ptb(tmp_path, "new_ex_occ4", n_frames=3, rotated=False)
@@ -139,6 +147,7 @@ def test_rotation_decision_on_synthetic_ranges() -> None:
     np.testing.assert_array_equal(unrotate_kinect(rotate_kinect(mm)), mm)
 
 
+@pytest.mark.shared_data
 def test_repeated_ids_reuse_one_file(tmp_path: Path) -> None:
     # zcup_move_1 starts with imageFrameID 1,3,3,5,5: frames 1 and 2 are the same file.
     seq = PTBSequence(make_ptb(tmp_path, "zcup_move_1", n_frames=6))
@@ -151,6 +160,7 @@ def test_repeated_ids_reuse_one_file(tmp_path: Path) -> None:
     assert seq.timestamp(1) == seq.timestamp(2)
 
 
+@pytest.mark.shared_data
 def test_frames_beyond_gt_are_unlabelled_in_the_sequence(tmp_path: Path) -> None:
     seq = open_sequence(make_ptb(tmp_path, "bear_front", distinct_images=False))
     assert len(seq) == 295
@@ -164,6 +174,7 @@ def _set_json(path: Path, **changes: object) -> None:
     (path / "frames.json").write_text(json.dumps(meta))
 
 
+@pytest.mark.shared_data
 def test_malformed_structure(tmp_path: Path) -> None:
     folder = make_ptb(tmp_path, "new_ex_occ4", n_frames=5)
     gt = folder / "new_ex_occ4.txt"
@@ -211,6 +222,7 @@ def test_malformed_structure(tmp_path: Path) -> None:
     assert err.value.path == missing and err.value.frame == 3
 
 
+@pytest.mark.shared_data
 def test_broken_depth_frames(tmp_path: Path) -> None:
     folder = make_ptb(tmp_path, "new_ex_occ4", n_frames=5)
     meta = json.loads((folder / "frames.json").read_text())
@@ -228,6 +240,7 @@ def test_broken_depth_frames(tmp_path: Path) -> None:
         seq.frame(4)
 
 
+@pytest.mark.shared_data
 def test_missing_gt_file_falls_back_to_init(tmp_path: Path) -> None:
     folder = make_ptb(tmp_path, "new_ex_occ4", n_frames=3)
     (folder / "new_ex_occ4.txt").unlink()

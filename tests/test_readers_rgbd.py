@@ -166,6 +166,7 @@ def test_vot_missing_and_broken_frames(tmp_path: Path) -> None:
 # ---------------------------------------------------------------- UvA turntable (real, mask-derived GT)
 
 
+@pytest.mark.shared_data
 def test_uva_real_sequence() -> None:
     seq = open_sequence(UVA_RGBD)
     assert isinstance(seq, UVASequence) and seq.has_depth and len(seq) == 100
@@ -202,6 +203,7 @@ def _uva_copy(tmp: Path, n: int) -> Path:
     return out
 
 
+@pytest.mark.shared_data
 def test_uva_broken_copies(tmp_path: Path) -> None:
     folder = _uva_copy(tmp_path, 3)
     assert len(open_sequence(folder)) == 3
