@@ -338,11 +338,14 @@ def test_note_reacquired_on_every_seed_by_the_classifier_searching_at_the_target
     assert not _reacquired_within(gt, run(1, _with_feedback(recover_depth_search=False)), last + 1, 15)
 
 
+@pytest.mark.shared_data
 def test_vrv_fused_into_cts_kalman_keeps_the_box_on_the_target_on_approach():
     # Seed 2: CT's box creeps 10–18 px above the approaching target while VR-V stays within 2 px;
-    # with VR-V as a second Kalman measurement on steady frames the output stays on the target.
-    gt, fused = _run("approach", 300, seed=2)
-    _, ct_only = _run("approach", 300, seed=2, params=_with_feedback(fuse_vrv=False))
+    # with VR-V as a second Kalman measurement on steady frames the output stays on the target. That drift
+    # happens on the photo-textured scene the test was written on; on the built-in one CT alone stays on
+    # the target (SR 100 with and without fusion), so there is nothing for the fusion to correct there.
+    gt, fused = _run("approach", 300, seed=2, texture_dir=OTB_DIR)
+    _, ct_only = _run("approach", 300, seed=2, params=_with_feedback(fuse_vrv=False), texture_dir=OTB_DIR)
     assert _sr(gt, fused) >= 95.0
     assert _sr(gt, ct_only) < _sr(gt, fused) - 10.0
 
