@@ -13,6 +13,7 @@ import argparse
 import contextlib
 import importlib
 import os
+import signal
 import sys
 import threading
 import time
@@ -164,9 +165,64 @@ class Server:
                 getattr(getattr(self, part), close)()
 
 
+# After the first Ctrl+C or SIGTERM the server closes its threads, the store and viser; if that has not
+# finished after this long (a thread stuck in a decoder, a hung socket), the process exits anyway.
+SHUTDOWN_GRACE_S = 30.0
+
+
+def _port_notice(config: ServeConfig, server: Server) -> str | None:
+    """viser moves to the next free port when the one asked for is taken: say so, or a script waits on the
+    wrong port."""
+    got = server.viser.get_port()
+    if config.port and got != config.port:
+        return f"ctrack serve: port {config.port} is in use; serving on port {got} instead"
+    return None
+
+
+def _exit_line(server: Server) -> str:
+    lat = server.ctx.latency
+    if lat.samples or lat.play_s > 0:
+        return f"ctrack serve: stopped; {lat.report()}"
+    return "ctrack serve: stopped (no browser stepped or played a sequence, so no latency to report)"
+
+
+def _on_stop_signals(stop: threading.Event) -> None:
+    """The first Ctrl+C or SIGTERM asks for a clean stop; a second one exits at once. A SIGINT ignored by
+    whoever started the process (a background job of a script) stays ignored, as for any program; SIGTERM
+    always stops it."""
+    received: list[int] = []
+
+    def handler(signum: int, _frame: object) -> None:
+        received.append(signum)
+        if len(received) > 1:
+            os.write(2, b"ctrack serve: second signal, exiting now\n")
+            os._exit(128 + signum)
+        stop.set()
+
+    signal.signal(signal.SIGTERM, handler)
+    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
+        signal.signal(signal.SIGINT, handler)
+
+
+def _exit_after(seconds: float) -> None:
+    """A daemon timer that ends the process if the clean stop takes longer than ``seconds``."""
+    def watchdog() -> None:
+        time.sleep(seconds)
+        os.write(2, f"ctrack serve: the clean stop took over {seconds:g} s, exiting anyway\n".encode())
+        os._exit(1)
+
+    threading.Thread(target=watchdog, name="serve-shutdown-watchdog", daemon=True).start()
+
+
 def serve(config: ServeConfig, args: argparse.Namespace | None = None, *, block: bool = True) -> Server:
     server = Server(config, args)
+    stop = threading.Event()
+    if block and threading.current_thread() is threading.main_thread():
+        _on_stop_signals(stop)  # before the URL line: a script may signal as soon as it reads it
     url = getattr(args, "display_url", None) or server.url
+    moved = _port_notice(config, server)
+    if moved:
+        print(moved, file=sys.stderr, flush=True)
     print(f"ctrack serve: session {server.ctx.session_name!r} at {url}  (data: {config.home})", flush=True)
     for problem in server.ctx.sequence_problems:
         print(f"ctrack serve: warning: sequence changed since session {server.ctx.session_name!r} was made: {problem}",
@@ -176,14 +232,14 @@ def serve(config: ServeConfig, args: argparse.Namespace | None = None, *, block:
         print(f"ctrack serve: rerun viewer at {server.rerun_url}  (each completed run streams to it)", flush=True)
     if not block:
         return server
-    stop = threading.Event()
     try:
         while not stop.wait(3600):
             pass
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # no handler of ours (serve() called off the main thread)
         pass
     finally:
-        print(f"ctrack serve: {server.ctx.latency.report()}", file=sys.stderr, flush=True)
+        _exit_after(SHUTDOWN_GRACE_S)
+        print(_exit_line(server), file=sys.stderr, flush=True)
         server.stop()
         time.sleep(0.1)
     return server

@@ -206,7 +206,8 @@ def test_rerun_port_flags_need_rerun(demo_home, capsys):
 def _receive(grpc_url: str, out: Path, expect_bytes: int) -> None:
     """Save what the proxy holds with rerun's own CLI (a late-joining client), until it stops growing."""
     cmd = [str(cli_binary()), grpc_url, "--save", str(out), "--bind", "127.0.0.1", "--port", "0"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # not the shell's
     try:
         _wait(lambda: out.exists() and out.stat().st_size >= expect_bytes, f"{expect_bytes} bytes in {out}", 60)
         last = -1
@@ -215,7 +216,11 @@ def _receive(grpc_url: str, out: Path, expect_bytes: int) -> None:
             time.sleep(0.5)
     finally:
         proc.send_signal(signal.SIGINT)
-        proc.wait(10)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10)
 
 
 def _entities(path: Path, recording_id: str) -> dict[str, list]:

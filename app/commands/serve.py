@@ -53,11 +53,6 @@ def run(args: argparse.Namespace) -> int:
     from app.web.zipimport import UploadLimits
     from sessions.store import default_home
 
-    home = (args.home or default_home()).resolve()
-    roots = args.data_root if args.data_root else [r for r in (_SHARED_DATA, home) if r.is_dir()] or [home]
-    for r in roots:
-        if not Path(r).is_dir():
-            raise FileNotFoundError(f"--data-root {r}: not a folder")
     if not args.rerun:
         given = [flag for flag, v in (("--rerun-port", args.rerun_port), ("--rerun-grpc-port", args.rerun_grpc_port),
                                       ("--rerun-host", args.rerun_host)) if v is not None]
@@ -65,6 +60,14 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"{', '.join(given)} without --rerun: add --rerun to serve rerun's viewer")
     if args.sequence is not None and not args.sequence.is_dir():
         raise FileNotFoundError(f"--sequence {args.sequence}: not a folder")
+    home = (args.home or default_home()).resolve()
+    if home.exists() and not home.is_dir():
+        raise ValueError(f"{home}: the data directory is a file, not a folder (--home DIR or $CTRACK_HOME)")
+    home.mkdir(parents=True, exist_ok=True)  # first start on a clean machine: nothing there yet
+    roots = args.data_root if args.data_root else [r for r in (_SHARED_DATA, home) if r.is_dir()]
+    for r in roots:
+        if not Path(r).is_dir():
+            raise FileNotFoundError(f"--data-root {r}: not a folder")
     config = ServeConfig(
         home=home,
         host=args.host,

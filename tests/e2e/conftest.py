@@ -49,7 +49,9 @@ def start_server(home: Path, *args: str, timeout_s: float = 120.0) -> ServerProc
     """Start ``ctrack serve`` and return once it printed its URL line (it accepts connections then)."""
     cmd = [sys.executable, "-m", "app.cli", "serve", "--port", "0", "--home", str(home), *args]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    # SIGINT as in a terminal, whatever the launching shell did (a background job inherits it ignored): stop() uses it.
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     lines: list[str] = []
     found: list[str] = []
     ready = threading.Event()
