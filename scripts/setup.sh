@@ -22,4 +22,4 @@ if [ "${1:-}" = "--test" ]; then
 else
   .venv/bin/python -m pip install -q -e .
 fi
-echo "setup: ready (.venv)" >&2
+echo "setup: ready: run .venv/bin/ctrack (or . .venv/bin/activate, then ctrack)" >&2
