@@ -162,7 +162,9 @@ class Server:
             self.rerun.stop()
         for part, close in (("ctx", "close"), ("viser", "stop"), ("store", "close")):
             if hasattr(self, part):
-                getattr(getattr(self, part), close)()
+                # viser's thread prints "(viser) Server stopped" as it ends: not ours, after our exit line.
+                with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
+                    getattr(getattr(self, part), close)()
 
 
 # After the first Ctrl+C or SIGTERM the server closes its threads, the store and viser; if that has not

@@ -129,7 +129,8 @@ def otb_copy(tmp: Path, name: str, n_images: int | None = None, gt_text: str | N
         dx, dy = (3 * i) % 40, (2 * i) % 40
         (out / "img" / f"{i + 1:04d}.jpg").write_bytes(jpg_bytes(scene[dy : dy + h, dx : dx + w]))
     if gt_text is None:
-        gt_text = "".join(f"{w // 3 + i},{h // 3 + i},{w // 6},{h // 4}\n" for i in range(n))
+        sep = "\t" if name == "Couple" else ","  # as the real files (Couple's GT is TAB-separated)
+        gt_text = "".join(sep.join(map(str, (w // 3 + i, h // 3 + i, w // 6, h // 4))) + "\n" for i in range(n))
     (out / "groundtruth_rect.txt").write_text(gt_text)
     return out
 

@@ -152,7 +152,7 @@ def test_a_taken_port_is_named_with_the_one_used(tmp_path, demo_template):
             assert proc.stdout is not None
             for line in proc.stdout:
                 lines.append(line)
-                if "http://" in line:
+                if line.startswith("ctrack serve: session") and "http://" in line:
                     break
         finally:
             rc, out = _signal_and_wait(proc, lines, signal.SIGINT)

@@ -164,8 +164,13 @@ def test_errors_are_one_line_without_traceback(tmp_path: Path, seq: Path, capsys
 
 def test_new_from_an_archive_keeps_a_copy(tmp_path: Path, seq: Path, capsys: pytest.CaptureFixture[str]) -> None:
     home = tmp_path / "home"
-    # The fixture's images are symlinks to the shared data: an upload must hold real files, and an
+    # An image that is a symlink to a file outside the folder: an upload must hold real files, and an
     # archive whose members link outside itself is refused.
+    first = seq / "img" / "0001.jpg"
+    outside = tmp_path / "outside.jpg"
+    shutil.copyfile(first, outside)
+    first.unlink()
+    first.symlink_to(outside)
     linked = tmp_path / "linked.tar.gz"
     with tarfile.open(linked, "w:gz") as t:
         t.add(seq, arcname=seq.name)

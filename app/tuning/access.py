@@ -46,8 +46,8 @@ def policy_from(config: Any, args: argparse.Namespace | None) -> auth.AccessPoli
 
 def create_server(config: Any, args: argparse.Namespace | None) -> Any:
     policy = policy_from(config, args)
-    # viser prints its own banner on stdout; the serve command's URL line must be the only one there.
-    with contextlib.redirect_stdout(sys.stderr):
+    # viser prints its own URL banner; the serve command's URL line must be the only one on the console.
+    with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
         server = auth.create_server(config.host, config.port, policy, verbose=False)
     if args is not None:
         args.display_url = auth.url_with_token(config.host, server.get_port(), policy.token)
