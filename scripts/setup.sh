@@ -5,7 +5,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3.11}
 command -v "$PY" >/dev/null || { echo "setup: $PY not found; ctrack needs Python 3.11" >&2; exit 1; }
-[ -x .venv/bin/python ] || "$PY" -m venv .venv
+# A venv whose creation was interrupted has no pip: make it again rather than fail on it.
+if ! .venv/bin/python -m pip --version >/dev/null 2>&1; then rm -rf .venv && "$PY" -m venv .venv; fi
 .venv/bin/python -m pip install -q --upgrade pip
 if [ "${1:-}" = "--test" ]; then
   .venv/bin/python -m pip install -q -e '.[test]'
