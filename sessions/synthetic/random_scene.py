@@ -67,7 +67,6 @@ from sessions.synthetic.scenarios import (
     _target,
     _target_centre_px,
     _track_from_image_path,
-    _wander,
 )
 from sessions.synthetic.sequence import _STREAM_MOTION, RenderedFrame, SyntheticSequence, make_scenario
 from sessions.synthetic.textures import Texture
