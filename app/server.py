@@ -235,7 +235,9 @@ def serve(config: ServeConfig, args: argparse.Namespace | None = None, *, block:
     if not block:
         return server
     try:
-        while not stop.wait(3600):
+        # Short waits: a signal taken by another thread (the kernel may hand it to any) only sets a flag, which
+        # the main thread acts on when it next runs; blocked in one long wait it would not, for up to the wait.
+        while not stop.wait(0.25):
             pass
     except KeyboardInterrupt:  # no handler of ours (serve() called off the main thread)
         pass
