@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import shlex
 import sys
 
 from app import numba_cache
@@ -52,6 +53,8 @@ def main(argv: list[str] | None = None) -> int:
         print(notice, file=sys.stderr)
     parser = build_parser()
     args = parser.parse_args(argv)
+    # What made a run, as a user would retype it: run records and reports carry it.
+    args.command_line = "ctrack " + shlex.join(sys.argv[1:] if argv is None else argv)
     try:
         return int(args.run(args) or 0)
     except (DatasetError, StoreError, ValueError, FileNotFoundError) as err:

@@ -17,6 +17,7 @@ A record is a JSON object (format ``ctrack.run``, version 1)::
     fps             tracker-only frames per second (decoding excluded); tracker_s its seconds
     job_s           the job's wall time on its worker (decoding and scoring included); worker: host:pid
     software_version  what ran (:func:`sessions.store.software_version`)
+    command         the ctrack command line that made the run ("" when not known; older records lack it)
     frames          null (summary-only: ``tune`` trials) or per-frame arrays of length n_frames:
         iou[i]              float; null = not scored (GT unlabelled)
         centre_error_px[i]  float; null = no GT box there, or the tracker reported absent on a GT box
@@ -181,6 +182,7 @@ class RunRecord:
     session: str | None = None
     gt_revision: int | None = None
     frames: RunFrames | None = None
+    command: str = ""
 
     @property
     def key(self) -> str:
@@ -200,6 +202,7 @@ class RunRecord:
             "start_frame": self.start_frame, "n_frames": self.n_frames,
             "metrics": dict(self.metrics), "fps": _num(self.fps), "tracker_s": round(self.tracker_s, 6),
             "job_s": round(self.job_s, 6), "worker": self.worker, "software_version": self.software_version,
+            "command": self.command,
             "frames": None if self.frames is None else self.frames.to_json(),
         }
 
@@ -244,7 +247,7 @@ class RunRecord:
             tracker_s=float(get("tracker_s", (int, float))), job_s=float(get("job_s", (int, float))),
             worker=get("worker", str), software_version=get("software_version", str),
             point=get("point", dict), session=get("session", str, True),
-            gt_revision=get("gt_revision", int, True),
+            gt_revision=get("gt_revision", int, True), command=get("command", str, True) or "",
             frames=None if frames is None else RunFrames.from_json(frames, n_frames, where),
         )
 

@@ -299,7 +299,12 @@ def test_report_of_a_table_json_file_scores_as_the_table_did(table_run, tmp_path
         scores = by_key[(c["sequence"], c["tracker"])].scores()
         assert [s.sr for s in scores] == pytest.approx([r["metrics"]["sr"] for r in c["records"]])
         assert [s.auc for s in scores] == pytest.approx([r["metrics"]["auc"] for r in c["records"]])
-    assert len(_images(out.read_text())) == 2 + 2 * 2  # overall success/precision + the two per sequence
+    html = out.read_text()
+    assert len(_images(html)) == 2 + 2 * 2  # overall success/precision + the two per sequence
+    # The command that made the runs, as typed: in every record and in the report's provenance.
+    commands = {r["command"] for c in cells for r in c["records"]}
+    assert len(commands) == 1 and commands.pop().startswith("ctrack table --trackers ct,static --seeds 2 synth:note:0")
+    assert "ctrack table --trackers ct,static --seeds 2 synth:note:0" in html
 
 
 def test_table_plots_writes_the_report_figures_as_png_and_svg(table_run):

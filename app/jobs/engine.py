@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import collections
 import contextlib
+import dataclasses
 import logging
 import os
 import signal
@@ -108,11 +109,14 @@ class Engine:
         self.cluster: Any = None
         self._futures: dict[Any, tuple[Job, Any, int]] = {}
         self._pending: Any = None
+        self.command = ""  # the command line the records are stamped with (from_args: the CLI's)
 
     @classmethod
     def from_args(cls, args: argparse.Namespace, **kw: Any) -> Engine:
-        return cls(workers=args.workers, scheduler=args.scheduler, dashboard=args.dashboard,
-                   connect_timeout=args.connect_timeout, verbose=getattr(args, "verbose", None), **kw)
+        eng = cls(workers=args.workers, scheduler=args.scheduler, dashboard=args.dashboard,
+                  connect_timeout=args.connect_timeout, verbose=getattr(args, "verbose", None), **kw)
+        eng.command = getattr(args, "command_line", "")
+        return eng
 
     # ---- lifecycle -----------------------------------------------------------------------------
 
@@ -233,6 +237,8 @@ class Engine:
                         continue
                     bar.update(self.outstanding)
                     work_s += done.record.job_s if done.record is not None else 0.0
+                    if done.record is not None and self.command:
+                        done = dataclasses.replace(done, record=dataclasses.replace(done.record, command=self.command))
                     yield done
             if bar.finished:
                 self._say(f"{self.label}: {bar.finished} jobs finished in {time.perf_counter() - t0:.2f} s on "

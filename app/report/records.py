@@ -209,6 +209,7 @@ def records_from_run_records(runs: Iterable[RunRecord], where: str = "records") 
         out.append(ResultsRecord(
             sequence=first.sequence, tracker=tracker, gt=gt, runs=tuple(traces), label=label, source=source,
             first_frame=start, params=dict(first.params),
-            command=f"{tracker} seeds {', '.join(str(r.seed) for r in members)}{point} from {where}",
+            command=next((r.command for r in members if r.command), "")
+            or f"{tracker} seeds {', '.join(str(r.seed) for r in members)}{point} from {where}",
             software_version=first.software_version, where=where))
     return out
