@@ -4,9 +4,16 @@ built-in trackers (and with them cv2, numba, scipy) — so each forked worker st
 
 from __future__ import annotations
 
+import signal
+
 import app.jobs.work  # noqa: F401 - the job function itself
 import sessions.readers  # noqa: F401 - open_sequence_arg's formats, imported on first open
 import sessions.store  # noqa: F401 - run_job's software_version()
 from tracker import registry
 
 registry.names()  # imports every built-in tracker module
+
+# Ctrl+C in a terminal signals the whole foreground group: the ctrack process cancels the jobs and closes
+# the cluster, which ends the workers; a worker that took the SIGINT itself printed a KeyboardInterrupt
+# traceback. The fork server keeps the dispositions it was started with for every worker it forks.
+signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -96,7 +96,8 @@ def test_draw_box_with_mouse_is_stored_in_pixels(tab: Tab, server, artifacts: Pa
     for got, want in zip(ann.box, (100, 150, 200, 200)):
         assert abs(got - want) <= 1.0, (ann.box, "expected (100, 150, 200, 200) ±1 px")
     wait_for(lambda: "keyframe" in tab.status_text(), "status shows the keyframe")
-    assert tab.page.get_by_text(re.compile(r"Saved \d\d:\d\d:\d\d")).first.is_visible()
+    # The Saved line is its own GUI update, which can arrive after the status line's on a loaded machine.
+    tab.page.get_by_text(re.compile(r"Saved \d\d:\d\d:\d\d")).first.wait_for(timeout=30_000)
     tab.shot(artifacts, "02-drawn-box")
 
 
