@@ -3,7 +3,6 @@ its progress read from the study, cancel keeps the finished trials, Start again 
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import pytest
@@ -11,8 +10,21 @@ import pytest
 from app.tuning.autotune import AutoTune, AutoTuneRequest, TuneStatus, annotated_sessions
 from app.tuning.autotune_panel import default_selection, searchable
 from sessions.store import Store
+from tests.e2e.ui import wait_for
 
 pytestmark = pytest.mark.slow
+
+
+def annotated_store(root: Path, names: tuple[str, str]) -> Path:
+    """A store under ``root/home`` with two annotated 30-frame sessions (synthetic note and book)."""
+    from sessions.synthetic import write_scenario
+
+    home = root / "home"
+    with Store(home) as store:
+        for name, scenario, seed in zip(names, ("note", "book"), (0, 1)):
+            write_scenario(scenario, root / name, seed=seed, frames=30)
+            store.create_session(name, root / name, import_gt=True)
+    return home
 
 
 @pytest.fixture(scope="module")
@@ -20,28 +32,22 @@ def home(tmp_path_factory) -> Path:
     from sessions.synthetic import write_scenario
 
     root = tmp_path_factory.mktemp("autotune")
-    home = root / "home"
+    home = annotated_store(root, ("first", "second"))
     with Store(home) as store:
-        for name, scenario, seed in (("first", "note", 0), ("second", "book", 1)):
-            write_scenario(scenario, root / name, seed=seed, frames=30)
-            store.create_session(name, root / name, import_gt=True)
         write_scenario("note", root / "unlabelled", seed=2, frames=30)
         store.create_session("unlabelled", root / "unlabelled")
     return home
 
 
+@pytest.fixture(scope="module")
+def store(home):
+    with Store(home) as s:
+        yield s
+
+
 def _request(trials: int, save_as: str = "best-ct") -> AutoTuneRequest:
     return AutoTuneRequest(("first", "second"), "ct", ("search_radius_px", "learning_rate"), trials=trials,
                            folds=2, seeds=1, save_as=save_as, workers=1)
-
-
-def _wait(condition, timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return
-        time.sleep(0.2)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_only_annotated_sessions_are_offered(home):
@@ -64,24 +70,24 @@ def test_the_searchable_parameters_are_the_declared_ranges():
     ({"folds": 3}, "folds must be between 1 and the number of sessions (2)"),
     ({"save_as": " "}, "give the parameter set a name"),
 ])
-def test_a_bad_request_is_refused_before_anything_starts(home, change, message):
+def test_a_bad_request_is_refused_before_anything_starts(store, change, message):
     from dataclasses import replace
 
-    tune = AutoTune(home)
+    tune = AutoTune(store)
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
         tune.start(replace(_request(3), **change))
     assert tune.progress.status is TuneStatus.IDLE
 
 
 @pytest.mark.timeout(900)
-def test_a_tune_reports_progress_saves_its_best_and_resumes_after_cancel(home):
-    tune = AutoTune(home)
+def test_a_tune_reports_progress_saves_its_best_and_resumes_after_cancel(store, home):
+    tune = AutoTune(store)
     seen: list[int] = []
     tune.listen(lambda p: seen.append(p.done))
     tune.start(_request(40))
     with pytest.raises(ValueError, match="already running"):
         tune.start(_request(40))
-    _wait(lambda: tune.progress.done >= 2, 600, "two complete trials")
+    wait_for(lambda: tune.progress.done >= 2, "two complete trials", timeout_s=600)
     tune.cancel()
     assert tune.wait(120)
     p = tune.progress
@@ -104,8 +110,8 @@ def test_a_tune_reports_progress_saves_its_best_and_resumes_after_cancel(home):
         assert store.get_params("first", "best-ct").params == store.studies.get_params("best-ct").params
 
 
-def test_a_failing_tune_says_why_in_one_line(home):
-    tune = AutoTune(home)
+def test_a_failing_tune_says_why_in_one_line(store):
+    tune = AutoTune(store)
     tune.start(AutoTuneRequest(("first",), "ct", ("no_such_param",), trials=2, folds=1, seeds=1, save_as="x",
                                workers=1))
     assert tune.wait(300)

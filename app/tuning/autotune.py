@@ -119,8 +119,8 @@ def ctrack_command() -> list[str]:
 class AutoTune:
     """The server's one background tune."""
 
-    def __init__(self, home: Path) -> None:
-        self.home = Path(home)
+    def __init__(self, store: Store) -> None:
+        self.store = store  # the server's own (a second Store per poll only reopened the same file)
         self._progress = AutoTuneProgress()
         self._lock = threading.Lock()
         self._listeners: list[Listener] = []
@@ -157,7 +157,7 @@ class AutoTune:
         env.setdefault("PYTHONUNBUFFERED", "1")
         # Its own process group: cancelling signals the tune and its Dask workers, never the server.
         self._proc = subprocess.Popen(
-            [*ctrack_command(), *request.argv(self.home)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+            [*ctrack_command(), *request.argv(self.store.home)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
             stdin=subprocess.DEVNULL, text=True, env=env, start_new_session=True)
         self._thread = threading.Thread(target=self._watch, args=(self._proc,), name="autotune", daemon=True)
         self._thread.start()
@@ -238,8 +238,7 @@ class AutoTune:
         if name is None:
             return
         try:
-            with Store(self.home, check=False) as store:
-                trials = store.studies.trials(name)
+            trials = self.store.studies.trials(name)
         except Exception:  # noqa: BLE001 - the study may not be written yet; the next poll reads it
             return
         done = tuple(TrialPoint(t.number, float(t.value), dict(t.point)) for t in trials

@@ -29,7 +29,7 @@ DEFAULT_TRIALS = 30
 
 def install(ctx: AppContext) -> AutoTune:
     """The server's Auto-tune (one per server, every tab's), stopped with it."""
-    tune = AutoTune(ctx.store.home)
+    tune = AutoTune(ctx.store)
     _BY_CONTEXT[ctx] = tune
     ctx.on_close(tune.close)
     return tune

@@ -12,6 +12,7 @@ import pytest
 from sessions.store import Store
 from tests.e2e.conftest import start_server
 from tests.e2e.ui import wait_for
+from tests.test_autotune import annotated_store
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -21,15 +22,7 @@ VIEWER = "autotune-viewer-5678"
 
 @pytest.fixture(scope="module")
 def two_sessions(tmp_path_factory) -> Path:
-    from sessions.synthetic import write_scenario
-
-    root = tmp_path_factory.mktemp("autotune-e2e")
-    home = root / "home"
-    with Store(home) as store:
-        for name, scenario, seed in (("alpha", "note", 0), ("beta", "book", 1)):
-            write_scenario(scenario, root / name, seed=seed, frames=30)
-            store.create_session(name, root / name, import_gt=True)
-    return home
+    return annotated_store(tmp_path_factory.mktemp("autotune-e2e"), ("alpha", "beta"))
 
 
 def _open(browser, url: str):
