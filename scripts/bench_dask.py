@@ -49,7 +49,7 @@ def overhead(seq: str, n_jobs: int) -> tuple[float, float]:
 
     params = to_dict(registry.get("static").default_params())
     ref = SequenceRef(Path(seq).name, seq)
-    with Engine(workers=1, quiet=True) as eng:
+    with Engine(workers=1, verbose=False) as eng:
         list(eng.stream([Job(ref, "static", params, 0, keep_frames=False)]))  # decode once, warm the worker
         jobs = [Job(ref, "static", params, 0, {"i": i}, keep_frames=False) for i in range(n_jobs)]
         t0 = time.perf_counter()
@@ -61,7 +61,7 @@ def overhead(seq: str, n_jobs: int) -> tuple[float, float]:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("sequences", nargs="*", default=[str(OTB / n) for n in NAMES])
-    p.add_argument("--reps", type=int, default=3)
+    p.add_argument("--reps", type=int, default=3, help="interleaved speed-up reps (0: overhead only)")
     p.add_argument("--seeds", type=int, default=6)
     p.add_argument("--overhead-jobs", type=int, default=200)
     args = p.parse_args()
@@ -76,8 +76,9 @@ def main() -> int:
                   flush=True)
         ratios.append(times[1] / times[2])
         print(f"rep {rep}: speed-up 2 vs 1 worker = {ratios[-1]:.2f}×", flush=True)
-    print(f"speed-up: median {statistics.median(ratios):.2f}× over {len(ratios)} interleaved reps "
-          f"({', '.join(f'{r:.2f}' for r in ratios)})")
+    if ratios:
+        print(f"speed-up: median {statistics.median(ratios):.2f}× over {len(ratios)} interleaved reps "
+              f"({', '.join(f'{r:.2f}' for r in ratios)})")
     before = load()
     per_job, wall = overhead(args.sequences[-1], args.overhead_jobs)
     print(f"overhead: {per_job:.1f} ms per job beyond the job's own time ({wall:.1f} ms wall per job, "

@@ -210,3 +210,12 @@ def test_ctrl_c_cancels_cleanly(long_sequence, tmp_path):
         if group_alive(p.pid):
             os.killpg(p.pid, signal.SIGKILL)
         p.wait(timeout=30)
+
+
+def test_the_engine_benchmark_runs_as_the_readme_says(sequences):
+    # scripts/bench_dask.py is how the README's overhead figure is measured: it must keep working with the engine.
+    script = Path(__file__).resolve().parents[1] / "scripts" / "bench_dask.py"
+    out = subprocess.run([sys.executable, str(script), "--reps", "0", "--overhead-jobs", "3", str(sequences[0])],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert "ms per job beyond the job's own time" in out.stdout
