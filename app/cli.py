@@ -37,10 +37,12 @@ COMMANDS = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every command, or of ``only`` alone: a command's module imports what that command
+    needs (the web tool, Dask, ...), and ``ctrack track`` should not wait for the others' imports."""
     parser = argparse.ArgumentParser(prog="ctrack", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in COMMANDS:
+    for name in (only,) if only in COMMANDS else COMMANDS:
         module = importlib.import_module(f"app.commands.{name.replace('-', '_')}")
         module.add_parser(sub)
     return parser
@@ -51,10 +53,11 @@ def main(argv: list[str] | None = None) -> int:
     notice = numba_cache.configure()
     if notice:
         print(notice, file=sys.stderr)
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(only=argv[0] if argv else None)
     args = parser.parse_args(argv)
     # What made a run, as a user would retype it: run records and reports carry it.
-    args.command_line = "ctrack " + shlex.join(sys.argv[1:] if argv is None else argv)
+    args.command_line = "ctrack " + shlex.join(argv)
     try:
         return int(args.run(args) or 0)
     except (DatasetError, StoreError, ValueError, FileNotFoundError) as err:

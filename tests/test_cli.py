@@ -194,3 +194,17 @@ def test_track_params_file_is_applied(tmp_path, capsys):
     capsys.readouterr()
     assert main(["track", couple, "--tracker", "ct", "--out", str(narrow), "--params", str(params)]) == 2
     assert "n_features" in capsys.readouterr().err
+
+
+def test_track_imports_only_what_tracking_needs(tmp_path):
+    # Start-up time (issue #21): `ctrack track` must not pay for the web tool's, Dask's or optuna's imports.
+    import subprocess
+    import sys
+
+    seq = _tiny_sequence(tmp_path)
+    probe = ("import sys; from app.cli import main; "
+             f"code = main(['track', {str(seq)!r}, '--tracker', 'static', '--out', {str(tmp_path / 'r.txt')!r}]); "
+             "print(code, sorted(m for m in ('viser', 'distributed', 'optuna', 'rerun', 'matplotlib') "
+             "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=300, check=True)
+    assert out.stdout.split("\n")[-2] == "0 []", out.stdout + out.stderr
