@@ -155,3 +155,68 @@ def test_cli_live_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 3 and all(line.startswith("ctrack live: error: ") for line in err), err
     assert "realsense" in err[1] and "tcp://h:1" in err[2]
+
+
+def test_without_a_box_frames_pass_untracked_until_a_box_is_given_and_reinit_starts_afresh(note: Path) -> None:
+    # The web tool's use of the loop: no --init box; a box drawn at frame 5 and another at frame 20.
+    from sessions.sources.replay import ReplaySource
+
+    seq = open_sequence(note)
+    gt = seq.ground_truth
+    seen: list[tuple[int, BoxXYWH | None]] = []
+    second = BoxXYWH(5.0, 6.0, 30.0, 40.0)
+
+    def on_result(frame, result, msg) -> None:
+        seen.append((frame.frame_id, None if result is None else result.box_xywh))
+        assert (result is None) == (msg is None)
+        if frame.frame_id == 5:
+            live.reinit(gt[6].box_xywh)
+        if frame.frame_id == 20:
+            live.reinit(second)
+
+    live = LiveTracker(ReplaySource(seq, paced=False), "ct-kalman", load_params("ct-kalman"), None,
+                       on_result=on_result, lockstep=True, warm=False)
+    assert live.status().state == "waiting for a box"
+    s = live.run()
+    assert [i for i, _ in seen] == list(range(FRAMES))
+    assert all(box is None for i, box in seen if i <= 5)
+    assert seen[6][1] == pytest.approx(gt[6].box_xywh) and seen[21][1] == pytest.approx(second)
+    assert all(box is not None for i, box in seen if i > 6)
+    assert s.tracked == len(s.records) == FRAMES - 6 and [r.index for r in s.records] == list(range(6, FRAMES))
+    assert live.status().state in ("tracking", "lost", "recovering")
+    # A fresh tracker after the second box: frames 21.. are what a run started there with that box gives.
+    fresh = LiveTracker(ReplaySource(seq, paced=False), "ct-kalman", load_params("ct-kalman"), None,
+                        on_result=lambda f, r, m: fresh.reinit(second) if f.frame_id == 20 else None,
+                        lockstep=True, warm=False)
+    again = fresh.run()
+    assert [r.box_xywh for r in again.records] == [r.box_xywh for r in s.records if r.index >= 21]
+
+
+def test_recording_started_and_stopped_while_running_holds_the_frames_that_arrived_in_between(
+        note: Path, tmp_path: Path) -> None:
+    out = tmp_path / "rec"
+    summaries = []
+
+    def on_result(frame, _result, _msg) -> None:
+        if frame.frame_id == 5:
+            live.start_recording(out)
+        if frame.frame_id >= 15 and not summaries:
+            summaries.append(live.stop_recording())
+
+    live = LiveTracker(open_source(f"replay:{note}@30"), "ct-kalman", load_params("ct-kalman"), None,
+                       recordable=True, on_result=on_result, keep_history=False)
+    s = live.run()
+    assert s.error is None and s.records == [] and s.tracked == 0
+    rec = summaries[0]
+    assert rec is not None and rec.path == out and rec.error is None
+    got = open_sequence(out)
+    ids = json.loads((out / "frames.json").read_text())["imageFrameID"]
+    # Every frame that arrived while recording, in order (a FIFO: none skipped; a gap is a frame the
+    # replay itself dropped, read late on a loaded machine, and counted), from after the start to at
+    # least the frame the stop was asked on.
+    assert ids == sorted(set(ids)) and ids[0] > 5 and ids[-1] >= 15
+    assert len(ids) + rec.capture.source_gaps == ids[-1] - ids[0] + 1
+    assert len(got) == len(ids) == rec.written and rec.dropped_by_writer == 0
+    src = open_sequence(note)
+    assert np.array_equal(got.load_colour(0), src.load_colour(ids[0]))
+    assert live.stop_recording() is None  # nothing under way any more

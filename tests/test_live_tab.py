@@ -1,0 +1,121 @@
+"""The live stream of ``ctrack serve --live`` without a browser: app.live.service over a real replay source
+and a real store (start, draw a box, record into a new session, stop; a source that is missing or ends)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from app.commands.record import open_source_arg
+from app.live.run import WAITING
+from app.live.service import LiveFrame, LiveService, recording_name
+from app.running import load_params
+from sessions.readers import open_sequence
+from sessions.store import Store
+from sessions.synthetic import write_scenario
+from tests.e2e.ui import wait_for
+
+FRAMES = 60
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_scenario("note", tmp_path_factory.mktemp("live-tab") / "note", seed=2, frames=FRAMES)
+
+
+@pytest.fixture()
+def store(tmp_path: Path):
+    s = Store(tmp_path / "home")
+    yield s
+    s.close()
+
+
+def service(uri: str, store: Store, frames: list[LiveFrame] | None = None) -> LiveService:
+    return LiveService(uri, open_source_arg, "ct-kalman", load_params("ct-kalman"), store=store,
+                       recordings=store.home / "recordings", on_frame=None if frames is None else frames.append)
+
+
+def test_draw_a_box_record_a_few_frames_stop_and_the_recording_is_a_session(scene: Path, store: Store) -> None:
+    frames: list[LiveFrame] = []
+    live = service(f"replay:{scene}@15", store, frames)
+    try:
+        live.start()
+        wait_for(lambda: live.status().phase == "streaming" and frames, "the stream", 60)
+        assert live.status().live is not None and live.status().live.state == WAITING
+        assert all(f.box is None and f.state == WAITING for f in frames)
+        box = open_sequence(scene).ground_truth[frames[-1].frame.frame_id].box_xywh
+        live.init_box(box)
+        wait_for(lambda: frames[-1].box is not None, "the tracker's first box", 30)
+        assert frames[-1].state in ("tracking", "lost", "recovering")
+        out = live.start_recording()
+        assert out.parent == store.home / "recordings" and out.name.startswith("live-")
+        with pytest.raises(ValueError, match="already recording"):
+            live.start_recording()
+        wait_for(lambda: (p := live.status().recording) is not None and p.written >= 5, "5 recorded frames", 60)
+        saved = live.stop_recording()
+        assert saved is not None and saved.session == out.name and saved.path == out and saved.frames >= 5
+        assert live.status().recording is None and live.status().saved == saved
+        # A new session in the store, on the recording, with exactly the frames recorded.
+        info = store.get_session(saved.session)
+        assert Path(info.sequence_path) == out.resolve() and info.frame_count == saved.frames == len(open_sequence(out))
+    finally:
+        live.stop()
+    assert not live.running
+
+
+def test_stop_ends_the_stream_and_the_recording_under_way_is_saved(scene: Path, store: Store) -> None:
+    live = service(f"replay:{scene}@2", store)  # 30 s of stream: it is still running when stopped
+    live.start()
+    wait_for(lambda: live.status().phase == "streaming", "the stream", 60)
+    live.start_recording("cut-short")
+    wait_for(lambda: (p := live.status().recording) is not None and p.written >= 1, "a recorded frame", 60)
+    live.stop()
+    st = live.status()
+    assert not live.running and st.phase == "stopped" and st.error is None
+    assert st.saved is not None and st.saved.session == "cut-short"
+    assert store.get_session("cut-short").frame_count == st.saved.frames >= 1
+
+
+def test_the_source_ending_while_recording_keeps_the_recording_as_a_session(scene: Path, store: Store) -> None:
+    live = service(f"replay:{scene}@30", store)
+    try:
+        live.start()
+        wait_for(lambda: live.status().phase == "streaming", "the stream", 60)
+        out = live.start_recording("my-take")
+        wait_for(lambda: not live.running, "the replay's end", 60)
+    finally:
+        live.stop()
+    st = live.status()
+    assert st.phase == "ended" and st.error is None and st.saved is not None
+    assert st.saved.session == "my-take" and st.saved.path == out
+    assert store.get_session("my-take").frame_count == st.saved.frames > 0
+    # Start plays the replay again (a new capture); names must be new.
+    with pytest.raises(ValueError, match="stream is not running"):
+        live.start_recording()
+
+
+def test_a_missing_source_is_one_line_in_the_status_and_nothing_is_recorded(tmp_path: Path, store: Store) -> None:
+    live = service(f"replay:{tmp_path / 'nothing-here'}", store)
+    live.start()
+    wait_for(lambda: not live.running, "the failed start", 60)
+    st = live.status()
+    assert st.phase == "failed" and st.error is not None and "nothing-here" in st.error and "\n" not in st.error
+    assert st.saved is None and not (store.home / "recordings").exists()
+    with pytest.raises(ValueError, match="Start"):
+        live.init_box((1, 2, 3, 4))
+
+
+def test_recording_names_are_new_and_checked(scene: Path, store: Store) -> None:
+    name = recording_name(store, 0.0)
+    store.create_session(name, scene)
+    assert recording_name(store, 0.0) == name + "-2"
+    live = service(f"replay:{scene}@15", store)
+    try:
+        live.start()
+        wait_for(lambda: live.status().phase == "streaming", "the stream", 60)
+        for bad, problem in ((name, "a session of that name exists"), ("a/b", "letters, digits")):
+            with pytest.raises(ValueError, match=problem):
+                live.start_recording(bad)
+    finally:
+        live.stop()
