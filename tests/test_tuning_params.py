@@ -132,3 +132,37 @@ def test_set_params_updates_widgets_with_one_change_event(gui):
     assert changes == [None] and panel.params == FeedbackParams()
     with pytest.raises(ValueError, match="panel shows FeedbackParams"):
         panel.set_params(Outer())
+
+
+def test_slider_range_is_fine_where_the_default_is_far_below_the_declared_maximum():
+    fields = {f.path: f for f in pm.fields_of(registry.get("rgbd").params_type)}
+    lam0 = fields["feedback.lambda0_px"]  # 10 px of 0…500: a drag over 500 px moved it ~1 px per pixel
+    assert lam0.full_range == (0.0, 500.0)
+    assert lam0.slider_range() == (0.0, 50.0)
+    assert lam0.slider_range(120.0) == (0.0, 500.0)  # a value beyond the fine range gets a range that holds it
+    assert fields["feedback.lambda0_px"].slider_range(30.0)[1] >= 30.0
+    assert fields["feedback.delta0"].slider_range() == (0.0, 1.0)  # 0.25 of 0…1 is not far below
+    gamma = pm.with_symbol(list(fields.values()), "γ")
+    assert [f.path for f in gamma] == ["ct_kalman.ct.search_radius_px", "feedback.lost_radius_factor"]
+    assert pm.inside(registry.get("rgbd").params_type, FeedbackParams) == "feedback."
+    assert pm.inside(FeedbackParams, FeedbackParams) == ""
+    assert pm.inside(registry.get("ct").params_type, FeedbackParams) is None
+
+
+def test_panel_of_some_fields_starts_on_fine_ranges_and_switches_to_the_declared_ones(gui):
+    changes = []
+    panel = ParamsPanel(gui, FeedbackParams(), on_change=lambda f, p: changes.append(p), on_error=print,
+                        only=["lambda1_px", "lambda0_px"], title=None)
+    assert [f.path for f in panel.fields] == ["lambda1_px", "lambda0_px"]
+    h = panel.handle("lambda0_px")
+    assert (h.min, h.max) == (0.0, 50.0)
+    assert panel.full_ranges is not None and not panel.full
+    panel.full_ranges.value = True
+    assert (h.min, h.max) == (0.0, 500.0)
+    panel.full_ranges.value = False
+    # A value set from outside (another panel, a preset) beyond the fine range widens the slider first.
+    panel.set_params(dataclasses.replace(FeedbackParams(), lambda0_px=80.0, lambda1_px=200.0), notify=False)
+    assert h.value == 80.0 and h.max >= 80.0
+    with pytest.raises(ValueError, match="has no parameter nope"):
+        ParamsPanel(gui, FeedbackParams(), on_change=print, on_error=print, only=["nope"])
+    panel.remove()

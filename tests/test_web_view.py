@@ -6,6 +6,7 @@ tab hands to viser, so the assertions are on the pixels that would be sent.
 
 from __future__ import annotations
 
+import threading
 from types import SimpleNamespace
 
 import cv2
@@ -440,3 +441,131 @@ def test_a_viewers_annotate_tab_shows_the_frame_it_follows(view) -> None:
         assert notice.where.content == "**v** — frame **4** / 9"
     finally:
         server.stop()
+
+
+def test_the_feedback_tab_has_each_measures_sliders_beside_its_plot_and_a_frame_marker(panels) -> None:
+    # Issue #19, tuning layout: λ0/λ1 over d_CD, ε0 over d_D, δ0/δ1 over s_hist, γ in one fold, all in
+    # the Feedback tab; a slider there changes the tuning state (so the Tune tab's widget follows), and
+    # the plots carry a marker series at the frame shown.
+    from app.tuning.feedback_panel import FeedbackPanel
+    from app.tuning.state import TuningState
+    from app.tuning.tune_panel import TunePanel
+    from tracker import feedback as fbk
+
+    view, _, _ = panels
+    state = TuningState(view.ctx)
+    view.ctx.on_close(state.close)
+    view.ctx.tuning = state
+    feedback, tune = FeedbackPanel(view), TunePanel(view)
+    view.panels += [feedback, tune]
+    assert [[f.path for f in p.fields] for p in feedback.sliders] == [
+        [f"feedback.{b}" for b in m.bounds] for m in fbk.MEASURES] + [
+        ["ct_kalman.ct.search_radius_px", "feedback.lost_radius_factor"]]
+    lam0 = feedback.slider("feedback.lambda0_px")
+    assert (lam0.min, lam0.max) == (0.0, 50.0)  # a fine range: the default is 10 of 0…500
+    lam0.value = 14.0
+    assert state.params.feedback.lambda0_px == 14.0
+    assert tune.params_panel.handle("feedback.lambda0_px").value == 14.0
+    # The d_CD plot's threshold legend follows the slider before any run.
+    assert any(s["label"] == "λ0 = 14" for s in feedback.plots[0].series)
+    tune.params_panel.handle("feedback.delta1").value = 0.7  # and the other way round
+    assert feedback.slider("feedback.delta1").value == 0.7
+
+    def marker_at() -> int | None:
+        m = np.asarray(feedback.plots[0].data[-1])
+        hit = np.flatnonzero(m > 0)
+        return int(hit[0]) if hit.size else None
+
+    assert marker_at() == 0
+    from app.web.panels import panel_events
+
+    panel_events(view)  # what the server does for each tab: FRAME_CHANGED reaches the panels
+    view.goto(6)
+    _wait(lambda: marker_at() == 6, "the d_CD plot's marker at frame 6")
+    view.goto(N - 1)  # the last frame's bar spans it and its left neighbour
+    _wait(lambda: marker_at() == N - 2, "the marker at the last frame")
+    assert all((np.asarray(p.data[-1]) > 0).sum() == 2 for p in feedback.plots)
+
+
+def _click(button, view) -> None:
+    """What viser does on a browser's click: the button's callbacks with an event naming the client."""
+    for cb in button._impl.update_cb:  # noqa: SLF001 - no client in these tests to send the message
+        cb(SimpleNamespace(client=view.client, target=button))
+
+
+def test_review_scan_shows_frames_done_in_the_panel_and_cancel_keeps_the_previous_flags(panels, monkeypatch) -> None:
+    # Issue #19: progress for a Review scan in the panel (a bar, "k / n frames"), and Cancel.
+    from app.web.review_panel import ReviewPanel
+
+    view, _, _ = panels
+    gt = view.ctx.gt
+    gt.set_box(0, BoxXYWH(10, 10, 20, 20), "t")
+    gt.set_box(N - 1, BoxXYWH(10, 10, 20, 20), "t")  # every frame between has an interpolated box
+    panel = ReviewPanel(view)
+    view.panels.append(panel)
+    seq = view.ctx.frames.sequence
+    real = seq.load_depth
+    seen: list[tuple] = []
+    cancel_at: list[int] = []
+
+    def load(i: int):
+        if not panel.scan.disabled:  # not the scan's read (the display reads depth too)
+            return real(i)
+        seen.append((panel.progress.visible, panel.cancel.visible, panel.progress.value, panel.progress_md.content))
+        if i in cancel_at:
+            _click(panel.cancel, view)
+        return real(i)
+
+    monkeypatch.setattr(seq, "load_depth", load)
+    panel.run_scan()
+    assert len(seen) == N and all(bar and cancel for bar, cancel, _, _ in seen)
+    assert [v for _, _, v, _ in seen] == pytest.approx([100.0 * k / N for k in range(N)])
+    assert f"**{N - 1} / {N}** frames" in seen[-1][3]
+    assert not panel.progress.visible and not panel.cancel.visible and not panel.scan.disabled
+    flags, summary = list(panel.items), panel.summary.content
+    assert summary.startswith("**")
+
+    seen.clear()
+    cancel_at.append(3)
+    panel.run_scan()
+    assert len(seen) == 4  # stopped at the next frame
+    assert panel.progress_md.content == f"Scan cancelled after 4 / {N} frames; the previous flags are kept."
+    assert panel.items == flags and panel.summary.content == summary
+    assert not panel.progress.visible and not panel.cancel.visible
+
+
+def test_propagation_shows_frames_done_and_cancel_keeps_the_proposals_so_far(panels, monkeypatch) -> None:
+    # Issue #19: progress for propagation in the panel, and Cancel that keeps what was proposed.
+    from app.web import propagation as prop
+    from app.web.propagate_panel import PropagatePanel
+
+    view, _, _ = panels
+    view.ctx.gt.set_box(0, BoxXYWH(10, 10, 20, 20), "t")
+    panel = PropagatePanel(view)
+    view.panels.append(panel)
+    panel.tracker.value = "static"  # the null tracker: the box stays put
+    panel.count.value = 50  # more than the sequence has left: the total is what it can do
+    seen: list[tuple] = []
+    gate = threading.Event()
+    real = prop.propagate
+
+    def slow(*args, on_proposal, **kwargs):
+        def each(p):
+            on_proposal(p)
+            seen.append((panel.progress.visible, panel.stop.visible, panel.progress.value, panel.progress_md.content))
+            if p.index == 4:
+                gate.set()  # the test presses Cancel here
+                _wait(lambda: panel._cancel.is_set(), "the Cancel click")
+        return real(*args, on_proposal=each, **kwargs)
+
+    monkeypatch.setattr(prop, "propagate", slow)
+    view.goto(0)
+    panel.start()
+    _wait(gate.is_set, "the propagation at frame 4")
+    _click(panel.stop, view)
+    _wait(lambda: panel.result is not None and not panel.progress.visible, "the propagation to stop")
+    assert [s[:2] for s in seen] == [(True, True)] * 4
+    assert [s[2] for s in seen] == pytest.approx([100.0 * k / (N - 1) for k in range(1, 5)])
+    assert f"**4 / {N - 1}** frames (frame 4)" in seen[-1][3]
+    assert [p.index for p in panel.result.proposals] == [1, 2, 3, 4] and panel.result.cancelled
+    assert "4** proposals" in panel.info.content and not panel.run.disabled and not panel.stop.visible

@@ -1,5 +1,9 @@
-"""The Feedback tab: Table 1 with the fired cell, this frame's actions, the three measure plots with
-their thresholds, the transitions list, and the timeline band under the image (click it to jump)."""
+"""The Feedback tab: the three measure plots, each with the sliders of its band boundaries above it
+(λ0/λ1 over d_CD, ε0 over d_D, δ0/δ1 over s_hist) and a marker at the frame shown, γ's parameters in
+one fold, Table 1 with the fired cell, this frame's actions, the transitions list, and the timeline
+band under the image (click it to jump). So a tuner moves a threshold and watches its plot, Table 1
+and the band's rows change in one tab. Which sliders go with which plot comes from
+``tracker.feedback.MEASURES`` and the ``param()`` declarations (symbols, ranges), nothing here."""
 
 from __future__ import annotations
 
@@ -11,12 +15,20 @@ import numpy as np
 from viser import uplot
 
 from app.tuning import feedback_view as fv
+from app.tuning import params_model as pm
 from app.tuning.access import for_editors
+from app.tuning.params_panel import ParamsPanel
 from app.tuning.state import TuningEvent, TuningState
 from app.web import render
 from app.web.context import ClientView, Panel
 from app.web.timeline_panel import TimelinePanel
-from tracker.feedback import Cell
+from tracker import feedback as fbk
+from tracker.feedback import Cell, FeedbackParams
+
+PLOT_COLOURS = ("#1f5fbf", "#7a3fbf", "#bf6a1f")  # one per measure, in MEASURES order
+THRESHOLD_COLOURS = ("#20a040", "#d02020")  # the lower boundary green, the upper red
+MARKER_COLOUR = "rgba(0, 80, 255, 0.45)"  # the frame shown: the band cursor's blue
+GAMMA = "γ"  # the paper's symbol of CT's sampling radius: its parameters get one fold
 
 def _inset(html: str) -> str:
     """viser draws HTML flush with the panel's edges (markdown gets an inset): indent it the same,
@@ -42,6 +54,9 @@ class FeedbackPanel(Panel):
     # refreshed live they took ~1 s of CPU from a 3 s re-run. The frame image itself (output box
     # of the frame shown) and the run's progress line stay live.
     HEAVY_PERIOD_S = 5.0
+    # The plots' frame marker re-sends each plot's data, so it moves at most this often (the last
+    # position always lands): 4 updates a second while playing, at once on a lone step.
+    MARKER_PERIOD_S = 0.25
 
     def __init__(self, view: ClientView) -> None:
         super().__init__(view)
@@ -52,21 +67,25 @@ class FeedbackPanel(Panel):
         self.metrics = gui.add_markdown(self.state.metrics_markdown())
         self.jump = gui.add_slider("Jump to frame", min=0, max=n - 1, step=1, initial_value=0, disabled=self.viewer,
                                    hint="The timeline is the strip under the image: click it to jump to a frame.")
+        self.run_btn = gui.add_button("Run (the Tune tab's start frame)", color="green", disabled=self.viewer,
+                                      hint="The start frame and box are the Tune tab's. Once a run exists, a "
+                                           "slider change re-runs by itself (Tune: Re-run on every change).")
+        # The measure folders (sliders + plot) and the γ fold, rebuilt when the tracker's params type
+        # changes; they keep their place in the tab through their viser order.
+        self.plots: list[Any] = []
+        self.sliders: list[ParamsPanel] = []
+        self._tune_folders: list[Any] = []
+        self._tune_orders: list[float] | None = None
+        self._params_type: type | None = None
+        self._marker_frame: int | None = None
+        self._plot_base: list[tuple[tuple[np.ndarray, ...], float]] = []  # per plot: (data, y top)
+        self._build_tuning()
         self.legend = gui.add_html(_inset(fv.legend_html()))
         self.table = gui.add_html(_inset(fv.table1_html(None)))
         self.actions = gui.add_html(_inset(fv.actions_html(0, None)))
         self.transitions = gui.add_dropdown("Transitions", options=["(none)"], initial_value="(none)",
                                             disabled=self.viewer, hint="Frames where the fired row or the mode changed.")
         self.trans_md = gui.add_markdown("")
-        self.plots = []
-        for title, colour, n_thr, unit in (("d_CD", "#1f5fbf", 2, "px"), ("d_D", "#7a3fbf", 1, "px"),
-                                           ("s_hist", "#bf6a1f", 2, "")):
-            series = [uplot.Series(label="frame"), uplot.Series(label=title, stroke=colour, width=1.5)]
-            for k in range(n_thr):
-                series.append(uplot.Series(label=f"thr{k}", stroke=("#20a040", "#d02020")[k], width=1.2, dash=[6, 4]))
-            plot = gui.add_uplot(data=tuple(np.zeros(2) for _ in series), series=tuple(series), aspect=3.2,
-                                 title=f"{title}{' [' + unit + ']' if unit else ''}")
-            self.plots.append(plot)
         self._trans_frames: dict[str, int] = {}
         self._lock = threading.Lock()
         # (run, perf_counter) of the last heavy refresh, or of the first partial result of a new run
@@ -113,8 +132,79 @@ class FeedbackPanel(Panel):
             timeline.other_band = self.band
         else:
             view.band = self.band
+        @self.run_btn.on_click
+        @for_editors(view, "Cannot run")
+        def _(_: Any) -> None:
+            self.state.run(int(self.state.start_frame), init_box=self.state.init_box)
+
+        # The frame marker follows the cursor from its own thread: at most every MARKER_PERIOD_S and
+        # once more when the cursor rests, and never on the key-to-image path.
+        self._marker_wake = threading.Event()
+        self._closed = False
+        self._marker_thread = threading.Thread(target=self._marker_loop, name="feedback-marker", daemon=True)
+        self._marker_thread.start()
         self._unlisten = self.state.listen(self._on_state)
         self.refresh_all()
+
+    # -- the sliders beside the plots -----------------------------------------------------------------
+    def _build_tuning(self) -> None:
+        """One folder per measure (its boundaries' sliders, then its plot) and the γ fold."""
+        gui = self.view.client.gui
+        orders = [f.order for f in self._tune_folders] if self._tune_folders else None
+        for folder in self._tune_folders:
+            folder.remove()
+        self._tune_folders, self.sliders, self.plots, self._plot_base = [], [], [], []
+        params = self.state.params
+        self._params_type = type(params)
+        prefix = pm.inside(type(params), FeedbackParams)
+        kw: dict[str, Any] = {"on_change": self._param_changed, "editable": not self.viewer,
+                              "on_error": lambda msg: self.view.notify_error("Parameter rejected", msg)}
+        for k, m in enumerate(fbk.MEASURES):
+            unit = f" [{m.unit}]" if m.unit else ""
+            folder = gui.add_folder(f"{m.name}{unit} — {', '.join(m.symbols())}", expand_by_default=True,
+                                    **({"order": orders[k]} if orders else {}))
+            with folder:
+                if prefix is not None:
+                    self.sliders.append(ParamsPanel(gui, params, only=[prefix + b for b in m.bounds], title=None, **kw))
+                series = [uplot.Series(label="frame"), uplot.Series(label=m.name, stroke=PLOT_COLOURS[k], width=1.5)]
+                for j in range(len(m.bounds)):
+                    series.append(uplot.Series(label=f"thr{j}", stroke=THRESHOLD_COLOURS[j], width=1.2, dash=[6, 4]))
+                # Filled, no line: the marker's zeros would draw a line over the measure's own zeros.
+                series.append(uplot.Series(label="this frame", stroke="rgba(0, 0, 0, 0)", fill=MARKER_COLOUR,
+                                           width=0))
+                self.plots.append(gui.add_uplot(data=tuple(np.zeros(2) for _ in series), series=tuple(series),
+                                                aspect=3.2, title=f"{m.name}{unit}"))
+            self._tune_folders.append(folder)
+        gamma = pm.with_symbol(pm.fields_of(type(params)), GAMMA)
+        if gamma:
+            folder = gui.add_folder(f"{GAMMA} — CT's sampling radius", expand_by_default=True,
+                                    **({"order": orders[-1]} if orders and len(orders) > len(fbk.MEASURES) else {}))
+            with folder:
+                self.sliders.append(ParamsPanel(gui, params, only=[f.path for f in gamma], title=None, **kw))
+            self._tune_folders.append(folder)
+
+    def _param_changed(self, field: Any, params: Any) -> None:
+        # ParamsPanel refuses a viewer's edit itself (it puts the presenter's value back).
+        try:
+            self.state.set_params(params)
+        except ValueError as err:
+            self.view.notify_error("Cannot re-run", err)
+
+    def _sync_params(self) -> None:
+        params = self.state.params
+        if type(params) is not self._params_type:
+            self._build_tuning()
+            return
+        for panel in self.sliders:
+            if panel.params != params:
+                panel.set_params(params, notify=False)
+
+    def slider(self, path: str) -> Any:
+        """The widget of one parameter in this tab (dotted path, e.g. ``feedback.lambda0_px``)."""
+        for panel in self.sliders:
+            if any(f.path == path for f in panel.fields):
+                return panel.handle(path)
+        raise KeyError(f"no slider for {path} in the Feedback tab")
 
     # -- the band -------------------------------------------------------------------------------------
     def frame_at_click(self, uv: tuple[float, float]) -> int | None:
@@ -165,6 +255,7 @@ class FeedbackPanel(Panel):
     def _on_state(self, kind: TuningEvent) -> None:
         try:
             if kind is TuningEvent.PARAMS:
+                self._sync_params()
                 self._plots()  # threshold lines move before the re-run finishes
             elif kind is TuningEvent.PROGRESS:
                 self.metrics.content = self.state.metrics_markdown()
@@ -196,6 +287,7 @@ class FeedbackPanel(Panel):
     def on_frame(self) -> None:
         with self._lock:
             self._frame_widgets()
+        self._marker_wake.set()
 
     def on_session(self) -> None:
         self.jump.max = max(self.state.n_frames - 1, 0)
@@ -216,16 +308,44 @@ class FeedbackPanel(Panel):
             for p in self.plots:
                 p.visible = False
             return
+        base = []
         for plot, spec in zip(self.plots, fv.threshold_lines(series, fb)):
             arrays = fv.plot_arrays(spec)
+            y_range = fv.plot_range(spec)
+            base.append((arrays, y_range[1]))
             # Explicit ranges: uPlot's autoscale over a Float64Array with NaN gaps (frames outside
             # the run) fails, and the threshold lines must stay in view even above all the data.
             plot.scales = {"x": uplot.Scale(time=False, range=(0.0, float(max(n - 1, 1)))),
-                           "y": uplot.Scale(range=fv.plot_range(spec))}
-            plot.data = arrays
-            labels = ["frame", spec.title] + [f"{name} = {value:g}" for name, value in spec.thresholds]
+                           "y": uplot.Scale(range=y_range)}
+            plot.data = arrays + (fv.frame_marker(self.view.index, n, y_range[1]),)
+            labels = ["frame", spec.title] + [f"{name} = {value:g}" for name, value in spec.thresholds] + ["this frame"]
             plot.series = tuple({**s, "label": lab} for s, lab in zip(plot.series, labels))
             plot.visible = True
+        self._plot_base = base
+        self._marker_frame = self.view.index
+
+    def _marker_loop(self) -> None:
+        while not self._closed:
+            self._marker_wake.wait()
+            self._marker_wake.clear()
+            if self._closed:
+                return
+            try:
+                self._move_marker()
+            except Exception as err:  # noqa: BLE001 - shown in the tab, the loop goes on
+                self.view.notify_error("Feedback plots", err)
+            time.sleep(self.MARKER_PERIOD_S)
+
+    def _move_marker(self) -> None:
+        """Re-send the plots' data with the marker at the frame shown (uPlot has no server-side
+        cursor, so the marker is a series: the whole data goes again, hence the throttle)."""
+        with self._lock:
+            index, n = self.view.index, self.state.n_frames
+            if index == self._marker_frame or not self._plot_base:
+                return
+            for plot, (arrays, top) in zip(self.plots, self._plot_base):
+                plot.data = arrays + (fv.frame_marker(index, n, top),)
+            self._marker_frame = index
 
     def _transitions(self) -> None:
         cur = self.state.current
@@ -262,4 +382,6 @@ class FeedbackPanel(Panel):
         self.actions.content = _inset(fv.actions_html(v.index, rec))
 
     def close(self) -> None:
+        self._closed = True
+        self._marker_wake.set()
         self._unlisten()

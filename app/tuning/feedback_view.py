@@ -414,6 +414,18 @@ def plot_arrays(spec: PlotSpec) -> tuple[np.ndarray, ...]:
     return (x, spec.values.astype(np.float64)) + tuple(np.full(n, float(v)) for _, v in spec.thresholds)
 
 
+def frame_marker(frame: int, n: int, top: float) -> np.ndarray:
+    """The plots' marker series at ``frame``: ``top`` on ``frame`` and its right neighbour (its left
+    one on the last frame), 0 elsewhere, so the area filled under it is a bar about one frame wide
+    from 0 to ``top``. Not NaN elsewhere: uPlot breaks lines only at null, which a binary float
+    array cannot hold, and fills a NaN-broken series across the whole plot."""
+    out = np.zeros(n)
+    if n >= 2 and 0 <= frame < n:
+        k = min(frame, n - 2)
+        out[k:k + 2] = top
+    return out
+
+
 def plot_range(spec: PlotSpec) -> tuple[float, float]:
     """y range showing all the data and every threshold line with 10 % headroom; 0 at the bottom."""
     finite = spec.values[np.isfinite(spec.values)]

@@ -60,6 +60,24 @@ class ParamField:
                     return m * 10**exp
         return 0.01
 
+    def slider_range(self, value: Any = None) -> tuple[float, float]:
+        """The span a slider of this field starts with: the declared range, unless the default (and
+        ``value``) sit far below the declared maximum; then a fine range from ``lo`` to a round number
+        about ``FINE_SPAN`` times the default's distance from ``lo`` (λ0 = 10 px of 0…500: 0…50), so a
+        drag moves it in usable steps. :attr:`full_range` is always the declared one."""
+        lo, hi = self.full_range
+        typical = max(float(self.info.default) - lo, float(value if value is not None else lo) - lo, self.step)
+        fine_hi = lo + _round_up(FINE_SPAN * typical)
+        if (fine_hi - lo) * FINE_SPAN > hi - lo:  # not far below: the declared range is fine enough
+            return lo, hi
+        return lo, fine_hi
+
+    @property
+    def full_range(self) -> tuple[float, float]:
+        if self.info.lo is None or self.info.hi is None:
+            raise ValueError(f"{self.path}: a slider needs both bounds, declared lo={self.info.lo} hi={self.info.hi}")
+        return float(self.info.lo), float(self.info.hi)
+
     @property
     def label(self) -> str:
         """Widget label: the paper's symbol first (that is how the paper's reader knows it), then the name."""
@@ -81,6 +99,20 @@ class ParamField:
         return f"{self.info.doc}{rng}"
 
 
+FINE_SPAN = 4.0
+"""A fine slider range is about this many times the default's distance from ``lo``, and is used only
+where the declared range is more than this many times wider still."""
+
+
+def _round_up(x: float) -> float:
+    """The smallest 1, 2 or 5 × 10^k that is ≥ ``x`` (> 0)."""
+    exp = math.floor(math.log10(x))
+    for m in (1.0, 2.0, 5.0, 10.0):
+        if m * 10**exp >= x * (1 - 1e-12):
+            return m * 10**exp
+    return 10.0 ** (exp + 1)
+
+
 def fields_of(params_type: type, _prefix: str = "", _groups: tuple[str, ...] = ()) -> list[ParamField]:
     """Every leaf parameter of ``params_type``, depth first, in declaration order."""
     out: list[ParamField] = []
@@ -93,6 +125,24 @@ def fields_of(params_type: type, _prefix: str = "", _groups: tuple[str, ...] = (
         groups = _groups + ((info.group,) if info.group else ())
         out.append(ParamField(path=path, info=info, group_path=groups))
     return out
+
+
+def with_symbol(fields: list[ParamField], prefix: str) -> list[ParamField]:
+    """The fields whose paper symbol starts with ``prefix`` (``"γ"``: γ0 and γ_lost/γ0), in order."""
+    return [f for f in fields if f.info.symbol.startswith(prefix)]
+
+
+def inside(params_type: type, component: type) -> str | None:
+    """The dotted prefix of the first ``component`` dataclass nested in ``params_type`` ("" if it is
+    ``params_type`` itself, "feedback." inside ``RGBDParams``), or None if there is none."""
+    if params_type is component:
+        return ""
+    for info in tparams.describe(params_type):
+        if dataclasses.is_dataclass(info.type):
+            sub = inside(info.type, component)  # type: ignore[arg-type]
+            if sub is not None:
+                return f"{info.name}.{sub}"
+    return None
 
 
 def get_path(obj: Any, dotted: str) -> Any:

@@ -10,7 +10,7 @@ reverts the widget and reports the dataclass's own message.
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from typing import Any
 
@@ -30,6 +30,15 @@ class ParamsPanel:
             (preset, loaded set, reset).
         on_error: message for a rejected value.
         open_groups: group paths whose folders start expanded (default: the top-level groups).
+        only: show just these fields (dotted paths, in this order) directly in the root folder, no
+            group folders: the Feedback tab's sliders beside the plot they move.
+        expand: whether the root folder starts open.
+        title: the root folder's title; None puts the widgets in the caller's current container.
+
+    Sliders whose default sits far below the declared maximum start on a fine range
+    (:meth:`~app.tuning.params_model.ParamField.slider_range`); the panel's "Full slider ranges"
+    checkbox switches them to the declared ranges (a value typed beyond a slider's range is
+    clamped by the browser, so the declared range must be reachable).
         editable: False builds disabled widgets (viewers in presenter mode); edits are also refused
             in :meth:`_edited`, so a crafted message cannot change anything.
     """
@@ -42,15 +51,28 @@ class ParamsPanel:
         on_change: ChangeCallback,
         on_error: ErrorCallback,
         editable: bool = True,
-        title: str = "Parameters",
+        title: str | None = "Parameters",
         open_groups: set[tuple[str, ...]] | None = None,
+        only: Sequence[str] | None = None,
+        expand: bool = True,
     ) -> None:
         self._gui = gui
         self._params = initial
         self._on_change = on_change
         self._on_error = on_error
         self.editable = editable
-        self.fields = pm.fields_of(type(initial))
+        every = pm.fields_of(type(initial))
+        if only is None:
+            self.fields = every
+        else:
+            by_path = {f.path: f for f in every}
+            missing = [p for p in only if p not in by_path]
+            if missing:
+                raise ValueError(f"{type(initial).__name__} has no parameter {', '.join(missing)}")
+            self.fields = [by_path[p] for p in only]
+        self._flat = only is not None
+        self._expand = expand
+        self.full_ranges: Any = None  # the "Full slider ranges" checkbox, where a slider has a fine range
         self._handles: dict[str, Any] = {}
         self._lock = threading.RLock()
         self._suspend = 0  # > 0 while the panel itself writes widget values
@@ -78,18 +100,29 @@ class ParamsPanel:
                     h = self._handles[f.path]
                     v = pm.widget_value(f, params)
                     if h.value != v:
+                        if f.kind is pm.WidgetKind.SLIDER and not self.full and not h.min <= v <= h.max:
+                            h.min, h.max = f.slider_range(v)  # widen before the value lands (no clamping)
                         h.value = v
             finally:
                 self._suspend -= 1
         if notify:
             self._on_change(None, params)
 
+    @property
+    def full(self) -> bool:
+        """Whether the sliders span their declared ranges (else the fine ones, where a field has one)."""
+        return self.full_ranges is None or bool(self.full_ranges.value)
+
     def handle(self, path: str) -> Any:
         """The widget of one field (tests and the presenter follow logic)."""
         return self._handles[path]
 
     def remove(self) -> None:
-        self._root.remove()
+        if self._root is not None:
+            self._root.remove()
+        else:
+            for h in [*self._handles.values(), *([self.full_ranges] if self.full_ranges is not None else [])]:
+                h.remove()
         self._handles.clear()
 
     # ---- building -------------------------------------------------------------------------------
@@ -97,8 +130,22 @@ class ParamsPanel:
     def _build(self) -> None:
         # Everything lives in one root folder (removed as one). Inside it, one folder per group path,
         # opened in field order so the layout follows the dataclasses.
-        self._root = self._gui.add_folder(self._title, expand_by_default=True)
-        with self._root:
+        self._root = None if self._title is None else self._gui.add_folder(self._title, expand_by_default=self._expand)
+        with self._root if self._root is not None else ExitStack():
+            fine = [(f, f.slider_range(pm.widget_value(f, self._params))) for f in self.fields
+                    if f.kind is pm.WidgetKind.SLIDER]
+            fine = [(f, r) for f, r in fine if r != f.full_range]
+            if fine:
+                f, (lo, hi) = fine[0]
+                self.full_ranges = self._gui.add_checkbox(
+                    "Full slider ranges", initial_value=False,
+                    hint=f"Sliders start on a fine range around their value ({f.label}: {lo:g}…{hi:g} of the "
+                         f"declared {f.full_range[0]:g}…{f.full_range[1]:g}). Tick for the declared ranges.")
+                self.full_ranges.on_update(lambda _: self._apply_ranges())
+            if self._flat:
+                for f in self.fields:
+                    self._handles[f.path] = self._widget(f)
+                return
             open_path: tuple[str, ...] = ()
             stack = ExitStack()
             try:
@@ -131,8 +178,9 @@ class ParamsPanel:
         elif kind is pm.WidgetKind.DROPDOWN:
             h = gui.add_dropdown(f.label, options=f.info.choices, initial_value=value, hint=f.hint, disabled=disabled)
         elif kind is pm.WidgetKind.SLIDER:
-            h = gui.add_slider(f.label, min=float(f.info.lo), max=float(f.info.hi), step=f.step,
-                               initial_value=float(value), hint=f.hint, disabled=disabled)
+            lo, hi = f.full_range if self.full else f.slider_range(value)
+            h = gui.add_slider(f.label, min=lo, max=hi, step=f.step, initial_value=float(value), hint=f.hint,
+                               disabled=disabled)
         else:
             kwargs: dict[str, Any] = {}
             if f.info.lo is not None:
@@ -145,6 +193,14 @@ class ParamsPanel:
             self._edited(field, handle)
 
         return h
+
+    def _apply_ranges(self) -> None:
+        """The "Full slider ranges" box changed: every slider to its declared or its fine range."""
+        with self._lock:
+            for f in self.fields:
+                if f.kind is pm.WidgetKind.SLIDER:
+                    h = self._handles[f.path]
+                    h.min, h.max = f.full_range if self.full else f.slider_range(pm.widget_value(f, self._params))
 
     def _edited(self, f: pm.ParamField, handle: Any) -> None:
         with self._lock:

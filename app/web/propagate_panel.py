@@ -9,6 +9,7 @@ from functools import partial
 from app.web import propagation as prop
 from app.web.context import ClientView, Panel
 from app.web.player_panel import saved, writes
+from app.web.review_panel import progress_line
 from app.web.render import COLOUR_PROPOSAL, BoxDraw
 from tracker import registry
 
@@ -70,6 +71,7 @@ class PropagatePanel(Panel):
         gui = view.client.gui
         self.result: prop.Propagation | None = None
         self._cancel = threading.Event()
+        self._keep = threading.Event()  # Cancel pressed: stop, and keep the proposals made so far
         self._thread: threading.Thread | None = None
         self._names = list(registry.names())
         self._default = default_propagator(self._names, self._has_depth())
@@ -78,6 +80,11 @@ class PropagatePanel(Panel):
             self.direction = gui.add_dropdown("Direction", ("forward", "backward"), initial_value="forward")
             self.count = gui.add_number("Frames", initial_value=30, min=1, max=10000, step=1)
             self.run = gui.add_button("Propagate (P)")
+            # While a propagation runs: frames done / total, and Cancel (which keeps the proposals so far).
+            self.progress = gui.add_progress_bar(0.0, animated=False, visible=False)
+            self.progress_md = gui.add_markdown("")
+            self.stop = gui.add_button("Cancel propagation", visible=False,
+                                       hint="Stop at the next frame and keep the proposals made so far.")
             self.info = gui.add_markdown("")
             self.upto = gui.add_number("Accept up to frame", initial_value=0, min=0, max=max(view.ctx.n_frames - 1, 0), step=1)
             self.actions = gui.add_button_group("Proposals", ("Accept", "Discard"))
@@ -91,6 +98,11 @@ class PropagatePanel(Panel):
         @writes(view, "Not saved")
         def _(ev) -> None:
             self.accept() if ev.target.value == "Accept" else self.discard()
+
+        @self.stop.on_click
+        def _(_) -> None:
+            self._keep.set()
+            self._cancel.set()
 
         view.add_overlay(ProposalLayer(self))
         for label, key, mod, fn, guard in (
@@ -114,11 +126,16 @@ class PropagatePanel(Panel):
             self._cancel.set()
             self._thread.join()
         self._cancel = cancel = threading.Event()
+        self._keep = keep = threading.Event()
         direction = 1 if self.direction.value == "forward" else -1
         tracker, start, n, box = str(self.tracker.value), v.index, int(self.count.value), ann.box
         frames = v.ctx.frames
         n_frames = v.ctx.n_frames
-        note = v.client.add_notification(f"Propagating {tracker}", f"from frame {start}", loading=True, with_close_button=False)
+        what = f"Propagating `{tracker}` from frame {start}"
+        total = max(len(prop.frame_indices(start, direction, n, n_frames)) - 1, 1)  # the sequence may end first
+        self.progress.value = 0.0
+        self.progress_md.content = progress_line(what, 0, total)
+        self.progress.visible = self.stop.visible = True
         self.run.disabled = True
 
         def load(i: int):
@@ -130,30 +147,30 @@ class PropagatePanel(Panel):
 
             def progress(p: prop.Proposal) -> None:
                 done[0] += 1
-                if done[0] % 10 == 0:
-                    note.body = f"frame {p.index} ({done[0]}/{n})"
+                if done[0] == total or done[0] % max(total // 100, 1) == 0:  # at most ~100 updates
+                    self.progress.value = 100.0 * done[0] / total
+                    self.progress_md.content = progress_line(what, done[0], total) + f" (frame {p.index})"
 
             try:
                 result = prop.propagate(
                     tracker, load, n_frames, start, box, direction=direction, n=n, cancel=cancel, on_proposal=progress
                 )
-                if cancel.is_set():  # discarded, or superseded by a newer propagation
-                    note.remove()
+                if cancel.is_set() and not keep.is_set():  # discarded, or superseded by a newer propagation
                     return
                 self.result = result
                 self.upto.value = self.result.last_index
-                note.title = f"{tracker}: {len(self.result.proposals)} proposals"
-                note.body = "step through them; Accept keeps frames up to the chosen one"
-                note.loading = False
-                note.with_close_button = True
-                note.auto_close_seconds = 8.0
+                stopped = f"cancelled after {len(result.proposals)} of {total} frames; " if keep.is_set() else ""
+                v.notify(f"{tracker}: {len(self.result.proposals)} proposals",
+                         f"{stopped}step through them; Accept keeps frames up to the chosen one", seconds=8.0)
                 self._show()
                 v.request_redraw()
             except Exception as err:  # noqa: BLE001 - shown to the user
-                note.remove()
                 v.notify_error("Propagation failed", err)
             finally:
-                self.run.disabled = False
+                if self._cancel is cancel:  # a newer propagation owns the bar otherwise
+                    self.progress.visible = self.stop.visible = False
+                    self.progress_md.content = ""
+                    self.run.disabled = False
 
         self._thread = threading.Thread(target=work, name=f"propagate-{v.author}", daemon=True)
         self._thread.start()

@@ -2,9 +2,20 @@
 
 from __future__ import annotations
 
+import threading
+
 from app.web import review
 from app.web.context import ClientView, Panel
 from app.web.player_panel import player_of, saved, writes
+
+class ScanCancelled(Exception):
+    """The annotator pressed Cancel during a scan (raised from its progress callback)."""
+
+
+def progress_line(what: str, done: int, total: int) -> str:
+    """The line under a panel's progress bar: "Scanning: 40 / 100 frames"."""
+    return f"{what}: **{done} / {total}** frames"
+
 
 class ReviewPanel(Panel):
     """Depth-aware help: possibly occluded frames and implausible jumps, listed for review (and named
@@ -18,6 +29,13 @@ class ReviewPanel(Panel):
         self._jumps: dict[int, list[str]] = {}
         gui.add_markdown("Frames where depth inside the box is much nearer than the target, and boxes that jump.")
         self.scan = gui.add_button("Scan session")
+        # The scan reads every labelled frame's depth (seconds on a long session): a bar, a line and
+        # a Cancel button under the button while it runs; the callback runs in viser's pool, so a
+        # Cancel click is handled while the scan goes on.
+        self.progress = gui.add_progress_bar(0.0, animated=False, visible=False)
+        self.progress_md = gui.add_markdown("")
+        self.cancel = gui.add_button("Cancel scan", visible=False)
+        self._cancel = threading.Event()
         self.summary = gui.add_markdown("")
         self.list = gui.add_dropdown("Flagged", ("—",), initial_value="—")
         self.actions = gui.add_button_group("Flag", ("Go", "Confirm occluded", "Next"))
@@ -26,6 +44,10 @@ class ReviewPanel(Panel):
         @view.guarded("Scan failed")
         def _(_) -> None:
             self.run_scan()
+
+        @self.cancel.on_click
+        def _(_) -> None:
+            self._cancel.set()
 
         @self.list.on_update
         @view.guarded("Cannot go")
@@ -51,8 +73,12 @@ class ReviewPanel(Panel):
         if gt is None or frames is None:
             raise ValueError("no session is open")
         ann = gt.all()
-        note = v.client.add_notification("Scanning", "reading depth", loading=True, with_close_button=False)
         depths: dict[int, float | None] = {}
+        self._cancel.clear()
+        self.progress.value = 0.0
+        self.progress_md.content = "Scanning: reading depth…"
+        self.progress.visible = self.cancel.visible = True
+        self.scan.disabled = True
 
         def load_depth(i: int):
             d = frames.sequence.load_depth(i)
@@ -61,14 +87,22 @@ class ReviewPanel(Panel):
             return d
 
         def progress(k: int, n: int) -> None:
-            if k % 25 == 0:
-                note.body = f"{k}/{n} frames"
+            if self._cancel.is_set():
+                raise ScanCancelled(f"{k} / {n}")
+            if k == n or k % max(n // 100, 1) == 0:  # at most ~100 updates, whatever the length
+                self.progress.value = 100.0 * k / n
+                self.progress_md.content = progress_line("Scanning", k, n)
 
         try:
             occl = review.occlusion_flags(ann, load_depth, progress=progress)
             jumps = review.jump_flags(ann, depths)
+        except ScanCancelled as stop:
+            self.progress_md.content = f"Scan cancelled after {stop} frames; the previous flags are kept."
+            return
         finally:
-            note.remove()
+            self.progress.visible = self.cancel.visible = False
+            self.scan.disabled = False
+        self.progress_md.content = ""
         self.items = [(f.frame, f"frame {f.frame}: possibly occluded ({f.fraction:.0%} nearer)") for f in occl]
         self.items += [(j.frame, j.text) for j in jumps]
         self.items.sort()

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from tests.e2e.conftest import start_server
+from tests.e2e.ui import wait_for
 
 pytestmark = pytest.mark.browser
 
@@ -388,3 +389,42 @@ def test_tokenless_browser_is_refused(browser, presenter_server):
     with pytest.raises(urllib.error.HTTPError) as err:
         urllib.request.urlopen(base, timeout=10)
     assert err.value.code == 401
+
+
+def _visible_run_line(page) -> str | None:
+    loc = page.locator("text=/frames, (done|running…)/ >> visible=true")
+    return loc.first.locator("xpath=ancestor::div[1]").inner_text() if loc.count() else None
+
+
+def _slider_max(page, label: str) -> float:
+    return float(_row(page, label).get_by_role("slider").first.get_attribute("aria-valuemax"))
+
+
+def test_tuning_in_the_feedback_tab_beside_its_plots(browser, tuning_server, artifacts):
+    # Issue #19: a threshold moved in the Feedback tab re-runs and updates the plots, the metrics and
+    # the band in that tab, without switching to Tune; its slider starts on a fine range.
+    page = _open(browser, tuning_server.url)
+    _run_once(page)
+    page.get_by_role("tab", name="Feedback").click()
+    label = "λ0 lambda0 [px]"
+    _row(page, label).wait_for(timeout=10_000)  # λ0's slider is in this tab, over the d_CD plot
+    assert _slider_max(page, label) == 50.0  # 10 px of the declared 0…500
+    page.locator("label:visible", has_text="Full slider ranges").first.click()
+    wait_for(lambda: _slider_max(page, label) == 500.0, "λ0's slider on its declared range")
+    assert page.locator("text=/CT's sampling radius/ >> visible=true").count() == 1
+    time.sleep(0.8)
+    strip_before = _timeline_png(page)
+    before = wait_for(lambda: _visible_run_line(page), "the run line in the Feedback tab")
+    page.screenshot(path=str(artifacts / "tuning-layout-before.png"))
+    value = 3 if "λ0 = 3" not in page.content() else 4
+    _set_number(page, label, value)
+    page.locator(f"text=/λ0 = {value}$/ >> visible=true").first.wait_for(timeout=10_000)  # the d_CD legend
+    after = wait_for(lambda: (line := _visible_run_line(page)) and line != before and "done" in line and line,
+                     "the re-run to finish, shown in the Feedback tab", timeout_s=120)
+    assert after != before
+    wait_for(lambda: np.abs(_timeline_png(page).astype(int) - strip_before.astype(int)).mean() > 1.0,
+             "the band to show the re-run's rows", timeout_s=30)
+    page.screenshot(path=str(artifacts / "tuning-layout-after.png"))
+    page.get_by_role("tab", name="Tune").click()  # the Tune tab's λ0 followed
+    wait_for(lambda: float(_number_box(page, label).input_value()) == value, "the Tune tab's λ0")
+    page.close()
