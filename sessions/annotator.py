@@ -14,6 +14,7 @@ changed (in this process, another tab, or another process).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import threading
 from collections.abc import Collection, Iterable
 from typing import TYPE_CHECKING, Protocol
@@ -174,10 +175,10 @@ class Annotator:
         ann = self.get(frame)
         box = ann.box if ann is not None and ann.box is not None else None
         if box is None:
-            before = [i for i, a in self.all().items() if i < frame and a.box is not None]
+            before = {i: a.box for i, a in self.all().items() if i < frame and a.box is not None}
             if not before:
                 raise ValueError(f"frame {frame} has no box to hold, and no frame before it has one")
-            box = self.get(max(before)).box
+            box = before[max(before)]
         lo, hi = sorted((frame, to_frame))
         label = Label(box, False, False, Origin.DRAWN, True)
         return self._commit({f: _constant(label) for f in range(lo, hi + 1)},
@@ -198,7 +199,7 @@ class Annotator:
                     raise ValueError(f"frame {f} has no box to flag occluded (range {lo}-{hi}); draw one first")
                 return dataclasses.replace(cur.label, occluded=True, keyframe=True, origin=_touched(cur.origin))
 
-            makers = {f: (lambda cur, f=f: make(cur, f)) for f in range(lo, hi + 1)}
+            makers = {f: functools.partial(make, f=f) for f in range(lo, hi + 1)}
         else:
             raise ValueError(f"range mark {what!r}: expected absent, out of view or occluded")
         return self._commit(makers, f"frames {lo}-{hi} {what}", author)

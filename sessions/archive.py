@@ -14,6 +14,7 @@ caller shows it (``shown_as``: the uploaded file's name, not the server's copy) 
 
 from __future__ import annotations
 
+import functools
 import shutil
 import stat
 import tarfile
@@ -152,7 +153,7 @@ def _zip_members(zf: zipfile.ZipFile, shown: Path, limits: ArchiveLimits) -> Ite
             raise ArchiveError(shown, f"member {info.filename!r} expands {info.file_size / info.compress_size:.0f}x "
                                       f"(limit {limits.max_ratio:g}x): treated as a zip bomb")
         yield _Member(info.filename, _safe_rel(shown, info.filename), info.is_dir(), info.file_size,
-                      lambda info=info: zf.open(info))
+                      functools.partial(zf.open, info))
 
 
 def _tar_members(tf: tarfile.TarFile, shown: Path, keep: dict[str, _Member] | None = None) -> Iterator[_Member]:
@@ -165,10 +166,11 @@ def _tar_members(tf: tarfile.TarFile, shown: Path, keep: dict[str, _Member] | No
         if not (m.isfile() or m.isdir()):
             raise ArchiveError(shown, f"member {m.name!r} is a device or special file (not allowed)")
         yield _Member(m.name, _safe_rel(shown, m.name), m.isdir(), m.size,
-                      lambda m=m: _nonnull(tf.extractfile(m)))
+                      functools.partial(_extract, tf, m))
 
 
-def _nonnull(f: IO[bytes] | None) -> IO[bytes]:
+def _extract(tf: tarfile.TarFile, m: tarfile.TarInfo) -> IO[bytes]:
+    f = tf.extractfile(m)
     assert f is not None  # extractfile returns None only for non-files, refused above
     return f
 

@@ -121,14 +121,16 @@ class FrameScores:
         scored = self.iou[~np.isnan(self.iou)]
         if scored.size == 0:
             return np.full(len(thresholds), np.nan)
-        return (scored[:, None] > np.asarray(thresholds)[None, :]).mean(axis=0)
+        curve: np.ndarray = (scored[:, None] > np.asarray(thresholds)[None, :]).mean(axis=0)
+        return curve
 
     def precision_curve(self, thresholds_px: np.ndarray = PRECISION_THRESHOLDS_PX) -> np.ndarray:
         """Fraction of GT-box frames with centre error ≤ t px, per threshold (lost frames never are)."""
         errs = self.centre_error_px[~np.isnan(self.centre_error_px)]
         if errs.size == 0:
             return np.full(len(thresholds_px), np.nan)
-        return (errs[:, None] <= np.asarray(thresholds_px)[None, :]).mean(axis=0)
+        curve: np.ndarray = (errs[:, None] <= np.asarray(thresholds_px)[None, :]).mean(axis=0)
+        return curve
 
 
 @dataclass(frozen=True)
@@ -275,8 +277,12 @@ def confidence_array(boxes: Seq[BoxXYWH | None], confidence: Seq[float | None] |
     """Per-frame confidence of a reported box: NaN where the tracker reports absent; +inf where it
     reports a box without a confidence (the initialisation frame; trackers that have none), so such a
     box counts at every threshold."""
-    conf = np.array([math.inf if confidence is None or confidence[i] is None else float(confidence[i])
-                     for i in range(len(boxes))], dtype=float)
+    conf = np.full(len(boxes), math.inf)
+    if confidence is not None:
+        for i in range(len(boxes)):
+            c = confidence[i]
+            if c is not None:
+                conf[i] = float(c)
     conf[np.array([b is None for b in boxes], dtype=bool)] = np.nan
     return conf
 

@@ -139,7 +139,8 @@ class FloorPlane:
         if rows.size > max_points:
             pick = rng.choice(rows.size, max_points, replace=False)
             rows, cols = rows[pick], cols[pick]
-        pts = back_project(cols + 0.5, rows + 0.5, depth_m[rows, cols].astype(np.float64), k)
+        pts = back_project(cols.astype(np.float64) + 0.5, rows.astype(np.float64) + 0.5,
+                           depth_m[rows, cols].astype(np.float64), k)
         best: npt.NDArray[np.bool_] | None = None
         for _ in range(iterations):
             a, b, c = pts[rng.choice(len(pts), 3, replace=False)]

@@ -29,7 +29,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sessions.atomic import write_text_atomic
 from sessions.errors import DatasetError, StoreError
@@ -38,6 +38,9 @@ from sessions.readers._common import not_a_file, parse_box_lines, parse_json, re
 from sessions.readers.vot import read_tag
 from sessions.store.types import Annotation, Edit, Label, Origin
 from tracker.types import BoxXYWH
+
+if TYPE_CHECKING:  # the store imports this module (labels_from_sequence)
+    from sessions.store import Store
 
 FORMATS = ("otb", "ptb", "vot", "json")
 JSON_FORMAT_ID = "ctrack-gt"
@@ -327,7 +330,7 @@ def write_gt(
 
 
 def import_gt(
-    store: Any, name: str, path: Path | str, format: str | None = None, *,
+    store: Store, name: str, path: Path | str, format: str | None = None, *,
     author: str = "", replace: bool = False,
 ) -> Edit | None:
     """Import a GT file into session ``name`` as ONE undoable edit (None if nothing changed).
@@ -343,7 +346,7 @@ def import_gt(
                              description=f"import {fmt} GT from {p.name} ({len(labels)} frames)")
 
 
-def export_gt(store: Any, name: str, path: Path | str, format: str) -> ExportReport:
+def export_gt(store: Store, name: str, path: Path | str, format: str) -> ExportReport:
     """Write session ``name``'s current GT to ``path`` in ``format``."""
     info = store.get_session(name)
     return write_gt(path, format, store.annotations(name), n_frames=info.frame_count, session=name,

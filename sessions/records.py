@@ -68,8 +68,9 @@ def _num(v: float | None) -> float | None:
     return None if v is None or not math.isfinite(v) else float(v)
 
 
-def _box_json(b: BoxXYWH | None) -> list[float] | None:
-    return None if b is None else [round(float(v), 3) for v in b]
+def _box_json(b: BoxXYWH) -> tuple[float, float, float, float]:
+    x, y, w, h = (round(float(v), 3) for v in b)
+    return x, y, w, h
 
 
 @dataclass(frozen=True)
@@ -103,8 +104,9 @@ class RunFrames:
             iou=tuple(None if math.isnan(v) else round(float(v), 6) for v in scores.iou),
             centre_error_px=tuple(_num(round(float(v), 4)) if math.isfinite(v) else None
                                   for v in scores.centre_error_px),
-            box=tuple(None if b is None else tuple(_box_json(b)) for b in boxes),  # type: ignore[misc]
-            gt=tuple(tuple(_box_json(g.box_xywh)) if g.state is GTState.BOX else  # type: ignore[misc]
+            box=tuple(None if b is None else _box_json(b) for b in boxes),
+            # GroundTruth holds a box exactly when its state is BOX
+            gt=tuple(_box_json(g.box_xywh) if g.box_xywh is not None else
                      ("absent" if g.state is GTState.ABSENT else None) for g in gt),
             score=tuple(confidence),
             feedback_row=tuple(rows) if has_feedback else None,
@@ -131,7 +133,7 @@ class RunFrames:
     def from_json(cls, data: Any, n_frames: int, where: str) -> RunFrames:
         if not isinstance(data, dict):
             raise ValueError(f"{where}: 'frames' must be an object or null")
-        arrays = {}
+        arrays: dict[str, list[Any] | None] = {}
         for key in ("iou", "centre_error_px", "box", "gt", "score", "feedback_row", "feedback_mode"):
             values = data.get(key)
             if values is None and key.startswith("feedback_"):
@@ -154,9 +156,14 @@ class RunFrames:
             raise ValueError(f"{where}: frames.{key}[{i}] must be [x, y, w, h]" +
                              (", \"absent\"" if absent_ok else "") + f" or null, got {v!r}")
 
-        return cls(tuple(arrays["iou"]), tuple(arrays["centre_error_px"]),
-                   tuple(box(v, i, "box") for i, v in enumerate(arrays["box"])),
-                   tuple(box(v, i, "gt", True) for i, v in enumerate(arrays["gt"])), tuple(arrays["score"]),
+        def required(key: str) -> list[Any]:
+            values = arrays[key]
+            assert values is not None  # only the feedback_ arrays may be null, checked above
+            return values
+
+        return cls(tuple(required("iou")), tuple(required("centre_error_px")),
+                   tuple(box(v, i, "box") for i, v in enumerate(required("box"))),
+                   tuple(box(v, i, "gt", True) for i, v in enumerate(required("gt"))), tuple(required("score")),
                    None if arrays["feedback_row"] is None else tuple(arrays["feedback_row"]),
                    None if arrays["feedback_mode"] is None else tuple(arrays["feedback_mode"]))
 

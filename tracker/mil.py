@@ -26,7 +26,7 @@ from tracker.types import BoxXYWH, StepResult, Tracker
 
 @dataclass(frozen=True)
 class MILParams:
-    """``cv2.TrackerMIL_Params``; defaults are OpenCV's."""
+    """``cv2.TrackerMIL.Params``; defaults are OpenCV's."""
 
     sampler_init_in_radius: float = param(3.0, lo=0.5, hi=50.0, step=0.5, unit="px", group="sampling",
                                           doc="Radius for positive samples at initialisation.")
@@ -46,8 +46,8 @@ class MILParams:
     def __post_init__(self) -> None:
         validate(self)
 
-    def to_cv(self) -> cv2.TrackerMIL_Params:
-        p = cv2.TrackerMIL_Params()
+    def to_cv(self) -> cv2.TrackerMIL.Params:
+        p = cv2.TrackerMIL.Params()
         p.samplerInitInRadius = self.sampler_init_in_radius
         p.samplerInitMaxNegNum = self.sampler_init_max_neg_num
         p.samplerSearchWinSize = self.sampler_search_win_size

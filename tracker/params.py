@@ -19,9 +19,12 @@ import enum
 import math
 import typing
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
-T = TypeVar("T")
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+T = TypeVar("T", bound="DataclassInstance")
 
 
 @dataclass(frozen=True)
@@ -72,7 +75,12 @@ def describe(cls_or_obj: Any) -> list[ParamInfo]:
     out = []
     for f in dataclasses.fields(cls):
         m = f.metadata
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+        if f.default is not dataclasses.MISSING:
+            default = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+        else:
+            raise TypeError(f"{cls.__name__}.{f.name}: a parameter needs a default (declare it with param())")
         ftype = hints[f.name]
         choices = tuple(e.value for e in ftype) if isinstance(ftype, type) and issubclass(ftype, enum.Enum) else None
         out.append(
@@ -147,14 +155,14 @@ def from_dict(cls: type[T], data: dict[str, Any], *, where: str = "") -> T:
     if not isinstance(data, dict):
         raise ValueError(f"{prefix}expected an object for {cls.__name__}, got {type(data).__name__}")
     hints = _field_types(cls)
-    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - names)
     if unknown:
         raise ValueError(f"{prefix}unknown parameter(s) {unknown} for {cls.__name__}; known: {sorted(names)}")
     kwargs: dict[str, Any] = {}
     for name, value in data.items():
         ftype = hints[name]
-        if dataclasses.is_dataclass(ftype):
+        if isinstance(ftype, type) and dataclasses.is_dataclass(ftype):
             value = from_dict(ftype, value, where=f"{where}.{name}" if where else name)
         elif isinstance(ftype, type) and issubclass(ftype, enum.Enum):
             try:
@@ -172,8 +180,8 @@ def from_dict(cls: type[T], data: dict[str, Any], *, where: str = "") -> T:
 def replace_path(obj: T, dotted: str, value: Any) -> T:
     """``dataclasses.replace`` through nested dataclasses: replace_path(p, "ct.learning_rate", 0.9)."""
     head, _, rest = dotted.partition(".")
-    if not any(f.name == head for f in dataclasses.fields(obj)):  # type: ignore[arg-type]
+    if not any(f.name == head for f in dataclasses.fields(obj)):
         raise ValueError(f"{type(obj).__name__} has no parameter {head!r}")
     if rest:
-        return dataclasses.replace(obj, **{head: replace_path(getattr(obj, head), rest, value)})  # type: ignore[type-var]
-    return dataclasses.replace(obj, **{head: value})  # type: ignore[type-var]
+        return dataclasses.replace(obj, **{head: replace_path(getattr(obj, head), rest, value)})
+    return dataclasses.replace(obj, **{head: value})

@@ -189,7 +189,7 @@ def read_text_lines(path: Path) -> list[str]:
     return lines
 
 
-def read_json_object(path: Path, missing: str) -> dict:
+def read_json_object(path: Path, missing: str) -> dict[str, Any]:
     """A JSON object file (frames.json, sequence.json); ``missing`` is the problem reported when it is absent.
 
     Read through :func:`read_text_lines`, so a file that is not UTF-8 text is a DatasetError naming it too;

@@ -29,7 +29,10 @@ def detect_format(path: Path | str) -> str:
         raise DatasetError(p, "sequence folder does not exist")
     if not p.is_dir():
         raise DatasetError(p, "not a folder (expected a sequence folder)")
-    has = lambda name: (p / name).exists()  # noqa: E731 - a local shorthand keeps the rules one line each
+
+    def has(name: str) -> bool:  # a local shorthand keeps the rules one line each
+        return (p / name).exists()
+
     if has("sequence.json") or (has("colour") and has("frames.csv")):
         # A colour/ + frames.csv folder without sequence.json is a half-written ctrack sequence; the ctrack
         # reader says so, which is more useful than "unrecognised layout".

@@ -97,7 +97,8 @@ class OpenNISource(Source):
         rgb = rgb.reshape(cf.height, cf.stride // 3 if cf.stride else cf.width, 3)[:, : cf.width]
         mm = np.frombuffer(df.get_buffer_as_uint16(), dtype=np.uint16)
         mm = mm.reshape(df.height, df.stride // 2 if df.stride else df.width)[:, : df.width]
-        colour_bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)  # a new array: the SDK's buffer is released below
+        # A new array (the SDK's buffer is released below); OpenCV keeps the dtype.
+        colour_bgr = np.asarray(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), dtype=np.uint8)
         depth_m = depth_units_to_m(mm, 1000.0)
         if self._t0_us is None:
             self._t0_us = int(cf.timestamp)

@@ -61,8 +61,11 @@ class _Detail:
     score: float
 
 
+_WriterResult = tuple[list[int], list[float], list[str]]  # edit ids, latencies (s), errors of one process
+
+
 def _writer(home: str, proc: int, n_threads: int, n_frames: int, start: float, seconds: float,
-            out: multiprocessing.Queue) -> None:
+            out: multiprocessing.Queue[_WriterResult]) -> None:
     """One writer process: ``n_threads`` threads sharing one Store, each setting boxes on its own
     frames (a distinct box every time, so no edit is skipped as unchanged) until ``start + seconds``."""
     ids: list[int] = []
@@ -82,6 +85,8 @@ def _writer(home: str, proc: int, n_threads: int, n_frames: int, start: float, s
                     t0 = time.perf_counter()
                     e = s.set_box("bench", frame, (proc * 1e6 + t * 1e4 + k, 1.0, 10.0, 10.0), author=f"{proc}.{t}")
                     lat.append(time.perf_counter() - t0)
+                    if e is None:
+                        raise RuntimeError(f"setting a new box on frame {frame} made no edit")
                     mine.append(e.id)
                     k += 1
             except Exception as err:  # reported by the parent, which fails the run
@@ -100,7 +105,7 @@ def _writer(home: str, proc: int, n_threads: int, n_frames: int, start: float, s
 
 def _concurrent(home: Path, writers: int, n_threads: int, seconds: float, n_frames: int) -> int:
     ctx = multiprocessing.get_context("spawn")  # fresh interpreters, like separate ctrack processes
-    out: multiprocessing.Queue = ctx.Queue()
+    out: multiprocessing.Queue[_WriterResult] = ctx.Queue()
     with Store(home) as s:
         rev0 = s.revision("bench")
     start = time.time() + 2.0  # time for the spawned interpreters to import and open the store
@@ -118,7 +123,11 @@ def _concurrent(home: Path, writers: int, n_threads: int, seconds: float, n_fram
         stored = {e.id for e in s.history("bench", limit=None, with_changes=False)}
         new_revisions = s.revision("bench") - rev0
     lost = len(set(ids) - stored)
-    pct = (lambda q: 1e3 * lat[min(len(lat) - 1, int(q * len(lat)))]) if lat else (lambda q: float("nan"))
+
+    def pct(q: float) -> float:
+        """The q-quantile of the latencies, ms (NaN when no edit was made)."""
+        return 1e3 * lat[min(len(lat) - 1, int(q * len(lat)))] if lat else float("nan")
+
     print(f"concurrent       {len(ids) / seconds:8.0f} edits/s   ({writers} processes x {n_threads} threads, "
           f"{len(ids)} acknowledged edits in {seconds:g} s; latency p50 {pct(0.5):.1f} ms, p99 {pct(0.99):.1f} ms, "
           f"max {pct(1.0):.1f} ms)")

@@ -17,6 +17,7 @@ Every write is one transaction (:class:`sessions.store.db.Database`).
 
 from __future__ import annotations
 
+import builtins
 import enum
 import json
 import sqlite3
@@ -203,8 +204,8 @@ class Studies:
 
         return _trial(self._db.write(body, f"finishing trial {number} of study {study!r}"))
 
-    def trials(self, study: str) -> list[TrialInfo]:
-        def body(c: sqlite3.Connection) -> list[TrialInfo]:
+    def trials(self, study: str) -> builtins.list[TrialInfo]:  # builtins: the class has its own list()
+        def body(c: sqlite3.Connection) -> builtins.list[TrialInfo]:
             sid = self._sid(c, study)
             return [_trial(r) for r in c.execute(
                 "SELECT number, point_json, state, value, summary_json, created_at, finished_at FROM study_trials "
@@ -228,13 +229,13 @@ class Studies:
 
         return self._db.write(body, f"storing a run of study {study!r}")
 
-    def runs(self, study: str, trial: int | None = None) -> list[tuple[int, RunRecord]]:
+    def runs(self, study: str, trial: int | None = None) -> builtins.list[tuple[int, RunRecord]]:
         """(trial, record) pairs in the order they were stored (of one trial if given)."""
 
-        def body(c: sqlite3.Connection) -> list[tuple[int, str]]:
+        def body(c: sqlite3.Connection) -> builtins.list[tuple[int, str]]:
             sid = self._sid(c, study)
             q = "SELECT trial, record_json FROM study_runs WHERE study_id = ?"
-            args: list[Any] = [sid]
+            args: builtins.list[int] = [sid]
             if trial is not None:
                 q += " AND trial = ?"
                 args.append(trial)
@@ -273,7 +274,8 @@ class Studies:
         """A tuned parameter set by name (latest version unless ``version``)."""
 
         def body(c: sqlite3.Connection) -> TunedParams:
-            q, args = _TUNED_SELECT + " WHERE p.name = ?", [name]
+            q = _TUNED_SELECT + " WHERE p.name = ?"
+            args: builtins.list[str | int] = [name]
             if version is not None:
                 q += " AND p.version = ?"
                 args.append(version)
@@ -285,7 +287,7 @@ class Studies:
 
         return self._db.read(body)
 
-    def list_params(self) -> list[TunedParams]:
+    def list_params(self) -> builtins.list[TunedParams]:
         """The newest version of every tuned parameter set, by name."""
         return self._db.read(lambda c: [_tuned(r) for r in c.execute(
             _TUNED_SELECT + " WHERE p.version = (SELECT max(version) FROM tuned_params q WHERE q.name = p.name) "
@@ -302,5 +304,6 @@ class Studies:
 
     @staticmethod
     def _trial_row(c: sqlite3.Connection, sid: int, number: int) -> tuple[Any, ...]:
-        return c.execute("SELECT number, point_json, state, value, summary_json, created_at, finished_at "
+        row: tuple[Any, ...] = c.execute("SELECT number, point_json, state, value, summary_json, created_at, finished_at "
                          "FROM study_trials WHERE study_id = ? AND number = ?", (sid, number)).fetchone()
+        return row

@@ -32,9 +32,9 @@ def rotation(roll_rad: float, yaw_rad: float, pitch_rad: float) -> FloatArray:
     cr, sr = np.cos(roll_rad), np.sin(roll_rad)
     cy, sy = np.cos(yaw_rad), np.sin(yaw_rad)
     cp, sp = np.cos(pitch_rad), np.sin(pitch_rad)
-    rz = np.array([[cr, -sr, 0.0], [sr, cr, 0.0], [0.0, 0.0, 1.0]])
-    ry = np.array([[cy, 0.0, sy], [0.0, 1.0, 0.0], [-sy, 0.0, cy]])
-    rx = np.array([[1.0, 0.0, 0.0], [0.0, cp, -sp], [0.0, sp, cp]])
+    rz = np.array([[cr, -sr, 0.0], [sr, cr, 0.0], [0.0, 0.0, 1.0]], dtype=np.float64)
+    ry = np.array([[cy, 0.0, sy], [0.0, 1.0, 0.0], [-sy, 0.0, cy]], dtype=np.float64)
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cp, -sp], [0.0, sp, cp]], dtype=np.float64)
     return rz @ ry @ rx
 
 
@@ -114,7 +114,7 @@ def texture_homography(view: PlaneView, tex_wh: tuple[int, int]) -> FloatArray:
     tw, th = tex_wh
     w, h = view.size_m
     # (a, b) → (s, q) = (a·w/tw − w/2, b·h/th − h/2)
-    s = np.array([[w / tw, 0.0, -w / 2], [0.0, h / th, -h / 2], [0.0, 0.0, 1.0]])
+    s = np.array([[w / tw, 0.0, -w / 2], [0.0, h / th, -h / 2], [0.0, 0.0, 1.0]], dtype=np.float64)
     return view.plane_to_image @ s
 
 
@@ -122,8 +122,8 @@ def index_homography(h_continuous: FloatArray, dst_origin: tuple[int, int] = (0,
     """Turn a continuous→continuous homography into the index→index one cv2.warpPerspective expects,
     for a destination whose pixel (0, 0) is image pixel ``dst_origin`` (an ROI's top-left)."""
     c0, r0 = dst_origin
-    to_cont = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 0.5], [0.0, 0.0, 1.0]])
-    to_roi_index = np.array([[1.0, 0.0, -0.5 - c0], [0.0, 1.0, -0.5 - r0], [0.0, 0.0, 1.0]])
+    to_cont = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 0.5], [0.0, 0.0, 1.0]], dtype=np.float64)
+    to_roi_index = np.array([[1.0, 0.0, -0.5 - c0], [0.0, 1.0, -0.5 - r0], [0.0, 0.0, 1.0]], dtype=np.float64)
     return to_roi_index @ h_continuous @ to_cont
 
 

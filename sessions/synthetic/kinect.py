@@ -176,7 +176,7 @@ def projector_shadow(invz: npt.NDArray[np.float32], params: KinectParams) -> npt
 def edge_band(labels: npt.NDArray[np.uint8], z_m: npt.NDArray[np.float32], params: KinectParams) -> npt.NDArray[np.bool_]:
     """Pixels within ``edge_hole_width_px`` of a boundary between surfaces whose depths differ by more
     than ``edge_jump_m``."""
-    edge = np.zeros(labels.shape, dtype=np.uint8)
+    edge: npt.NDArray[np.uint8] = np.zeros(labels.shape, dtype=np.uint8)
     if params.edge_hole_width_px == 0:
         return edge.astype(bool)
     jump_h = (labels[:, 1:] != labels[:, :-1]) & (np.abs(z_m[:, 1:] - z_m[:, :-1]) > params.edge_jump_m)
@@ -187,7 +187,7 @@ def edge_band(labels: npt.NDArray[np.uint8], z_m: npt.NDArray[np.float32], param
     edge[:-1, :][jump_v] = 1
     r = params.edge_hole_width_px - 1
     if r > 0:
-        edge = cv2.dilate(edge, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+        edge = np.asarray(cv2.dilate(edge, np.ones((2 * r + 1, 2 * r + 1), np.uint8)), dtype=np.uint8)
     return edge.astype(bool)
 
 
@@ -217,7 +217,7 @@ def measure_depth(
     # Range test in inverse depth (no division): Z > Z_max ⇔ w < 1/Z_max.
     bad = (w < np.float32(1.0 / params.max_depth_m)) | (w > np.float32(1.0 / params.min_depth_m))
     with np.errstate(divide="ignore"):
-        z = np.reciprocal(w, out=w)
+        z: npt.NDArray[np.float32] = np.reciprocal(w, out=w)
     if rows is not None:
         r0 = max(rows[0] - params.edge_hole_width_px, 0)
         r1 = min(rows[1] + params.edge_hole_width_px, invz.shape[0])
@@ -251,9 +251,9 @@ def expose_colour(
     """
     if params.blur_sigma_px > 0:
         ksize = 2 * int(math.ceil(2 * params.blur_sigma_px)) + 1
-        img = cv2.GaussianBlur(img, (ksize, ksize), params.blur_sigma_px)
+        img = np.asarray(cv2.GaussianBlur(img, (ksize, ksize), params.blur_sigma_px), dtype=np.uint8)
     if gain != 1.0:
-        img = cv2.convertScaleAbs(img, alpha=gain)
+        img = np.asarray(cv2.convertScaleAbs(img, alpha=gain), dtype=np.uint8)  # its output is always uint8
     if params.colour_noise_sd > 0:
         k = int(rng.integers(bank.shape[0]))
         dy, dx = (int(v) for v in rng.integers(0, NOISE_BANK_MARGIN, size=2))
@@ -281,4 +281,5 @@ def motion_kernel(dx: float, dy: float) -> npt.NDArray[np.float32]:
     np.add.at(k, (y0, x0 + 1), fx * (1 - fy))
     np.add.at(k, (y0 + 1, x0), (1 - fx) * fy)
     np.add.at(k, (y0 + 1, x0 + 1), fx * fy)
-    return k / k.sum()
+    normalised: npt.NDArray[np.float32] = k / k.sum()
+    return normalised

@@ -61,7 +61,8 @@ def _radii(rng: np.random.Generator, n: int, r_max: float) -> npt.NDArray[np.flo
     """``n`` radii with density ∝ r^-SIZE_EXPONENT on [R_MIN, r_max] (inverse-CDF sampling)."""
     u = rng.random(n)
     e = 1.0 - SIZE_EXPONENT
-    a, b = R_MIN**e, r_max**e
+    a: float = R_MIN**e  # float ** float is typed Any (it may be complex); both bases are positive here
+    b: float = r_max**e
     return (a + u * (b - a)) ** (1.0 / e)
 
 
@@ -75,22 +76,24 @@ def _colours(rng: np.random.Generator, pal: Palette, n: int) -> npt.NDArray[np.f
     hsv = np.stack([hue, sat, val], axis=1).astype(np.float32)[:, None, :]
     hsv[..., 0] *= 2.0  # float HSV in OpenCV: hue in degrees
     hsv[..., 1:] /= 255.0
-    return cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)[:, 0, :] * 255.0
+    bgr = np.asarray(cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR), dtype=np.float32)  # OpenCV keeps the dtype
+    return bgr[:, 0, :] * np.float32(255.0)
 
 
 def _fill(rng: np.random.Generator, h: int, w: int, c1: npt.NDArray[np.float32], r: float,
-          grating: bool) -> npt.NDArray[np.float32]:
+          grating: bool) -> npt.NDArray[np.float64]:
     """An h×w patch for one shape: a grating between c1 and a lighter/darker c2, or c1 with a shading ramp."""
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     theta = rng.uniform(0.0, np.pi)
-    proj = xx * np.cos(theta) + yy * np.sin(theta)
+    proj: npt.NDArray[np.float64] = xx * np.cos(theta) + yy * np.sin(theta)  # float32 grid × float64 scalars
     if grating:
         period = rng.uniform(3.0, max(4.0, r))
         shift = rng.uniform(-110.0, 110.0)
         wave = 0.5 + 0.5 * np.sin(proj * (2.0 * np.pi / period) + rng.uniform(0.0, 2.0 * np.pi))
         return c1[None, None, :] + (shift * wave)[:, :, None]
     slope = rng.uniform(-1.0, 1.0) * 40.0 / max(r, 1.0)  # up to ±40 grey levels across the shape's radius
-    return c1[None, None, :] + (slope * (proj - proj.mean()))[:, :, None]
+    centred: npt.NDArray[np.float64] = proj - proj.mean()
+    return c1[None, None, :] + (slope * centred)[:, :, None]
 
 
 def _shape_mask(kind: int, cx: float, cy: float, r: float, aspect: float,
@@ -153,6 +156,6 @@ def dead_leaves(height: int, width: int, palette: str, rng: np.random.Generator)
         field += np.cos(k * (xx * np.cos(th) + yy * np.sin(th)) + rng.uniform(0.0, 2.0 * np.pi))
     lo, hi = ILLUMINATION
     img *= (lo + (hi - lo) * (field / 6.0 + 0.5))[:, :, None]
-    img = cv2.GaussianBlur(img, (0, 0), BLUR_SIGMA)
+    img = np.asarray(cv2.GaussianBlur(img, (0, 0), BLUR_SIGMA), dtype=np.float64)  # OpenCV keeps the dtype
     img += rng.normal(0.0, NOISE_SD, img.shape).astype(np.float32)
     return np.clip(img + 0.5, 0.0, 255.0).astype(np.uint8)

@@ -138,7 +138,8 @@ def rounded_path(corners: FloatArray, radius: float, step_m: float = 0.002) -> F
 
 
 def arc_lengths(path: FloatArray) -> FloatArray:
-    return np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
+    s: FloatArray = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
+    return s
 
 
 def distance_to_path(points: FloatArray, path: FloatArray) -> FloatArray:
@@ -191,6 +192,10 @@ class _Plane:
     flat_bgr: tuple[int, int, int] | None = None
     texture: Texture | None = None
 
+    def __post_init__(self) -> None:
+        if (self.flat_bgr is None) == (self.texture is None):
+            raise ValueError(f"robot scene plane {self.label}: give a flat colour or a texture, exactly one")
+
 
 class RobotScene(Sequence):
     """The overhead robotic-test scene as a lazily rendered :class:`~sessions.frames.Sequence` (see the module)."""
@@ -214,13 +219,16 @@ class RobotScene(Sequence):
 
         # Camera: above the box centre, pitched back by tilt so it looks at the centre.
         bw, bh = BOX_SIZE_M
-        centre = np.array([bw / 2, bh / 2, 0.0])
+        centre = np.array([bw / 2, bh / 2, 0.0], dtype=np.float64)
         tilt = math.radians(spec.tilt_deg)
-        self.eye_w = centre + np.array([0.0, -spec.camera_height_m * math.tan(tilt), spec.camera_height_m])
+        self.eye_w = centre + np.array([0.0, -spec.camera_height_m * math.tan(tilt), spec.camera_height_m],
+                                       dtype=np.float64)
         self.r_cw = look_at(self.eye_w, centre)
 
         # Designated path: three right-angle bends, the third run along y = 0.4 through (0.6, 0.4).
-        j = lambda: rng.uniform(-0.02, 0.02)  # noqa: E731 - one-line jitter of a corner coordinate
+        def j() -> float:  # one-line jitter of a corner coordinate
+            return rng.uniform(-0.02, 0.02)
+
         oy = OCCLUSION_POINT_M[1]
         corners = np.array([[0.14 + j(), 0.12 + j()], [0.68 + j(), 0.12 + j()], [0.68 + j(), oy], [0.20 + j(), oy],
                             [0.20 + j(), 0.24 + j()]])
@@ -416,6 +424,7 @@ class RobotScene(Sequence):
                                         borderMode=cv2.BORDER_REPLICATE)
             colour[r0:r1, c0:c1][win] = patch[win]
         else:
+            assert plane.flat_bgr is not None  # _Plane.__post_init__: a texture or a flat colour
             colour[r0:r1, c0:c1][win] = plane.flat_bgr
         invz[r0:r1, c0:c1][win] = iz[win]
         labels[r0:r1, c0:c1][win] = plane.label
@@ -443,7 +452,7 @@ class RobotScene(Sequence):
                 self._banks = (noise_bank(bank_rng, self.kinect), colour_noise_bank(bank_rng, self.kinect))
                 self._background = self._render_background()
             background, banks = self._background, self._banks
-        colour, invz, labels = (a.copy() for a in background)
+        colour, invz, labels = background[0].copy(), background[1].copy(), background[2].copy()
         rows = [int(np.min(np.nonzero(labels == LABEL_BOX)[0])), int(np.max(np.nonzero(labels == LABEL_BOX)[0])) + 1]
         dome = self._dome(index)
         if dome is not None:

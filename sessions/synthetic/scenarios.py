@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -18,6 +19,9 @@ import numpy.typing as npt
 from sessions.synthetic.geometry import Intrinsics, PlaneView, rasterise, rotation, rotations, view_plane
 from sessions.synthetic.motion import pulse, scale_for_speed, smooth, smooth_noise, sweep
 from sessions.synthetic.textures import Texture, Textures
+
+if TYPE_CHECKING:  # sequence.py imports this module
+    from sessions.synthetic.sequence import SyntheticSequence
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -427,7 +431,7 @@ FAMILIES: dict[str, ScenarioSpec] = {}
 
 #: Scenarios whose sequence needs more than :class:`~sessions.synthetic.sequence.SyntheticSequence` (a moving
 #: camera, another depth sensor): name → the subclass :func:`~sessions.synthetic.sequence.make_scenario` builds.
-SEQUENCE_TYPES: dict[str, type] = {}
+SEQUENCE_TYPES: dict[str, type[SyntheticSequence]] = {}
 
 
 def scenario_spec(name: str) -> ScenarioSpec:

@@ -248,7 +248,8 @@ class SyntheticSequence(Sequence):
 
     def render_mask(self, index: int) -> npt.NDArray[np.bool_]:
         """H×W: pixels where the target is visible (the renderer's label map == target)."""
-        return self.render(index).labels == LABEL_TARGET
+        visible: npt.NDArray[np.bool_] = self.render(index).labels == LABEL_TARGET
+        return visible
 
     def _check_index(self, index: int) -> None:
         if not 0 <= index < self._n:
@@ -280,7 +281,7 @@ class SyntheticSequence(Sequence):
         h_bg = index_homography(texture_homography(bg_view, (tex.shape[1], tex.shape[0])))
         colour = cv2.warpPerspective(tex, h_bg, (WIDTH, HEIGHT), flags=cv2.INTER_LINEAR,
                                      borderMode=cv2.BORDER_REPLICATE)
-        return colour, inverse_depth(bg_view, (0, 0, WIDTH, HEIGHT))
+        return np.asarray(colour, dtype=np.uint8), inverse_depth(bg_view, (0, 0, WIDTH, HEIGHT))
 
     def _render(self, i: int, bank: npt.NDArray[np.float32], colour_bank: npt.NDArray[np.uint8],
                 background: tuple[npt.NDArray[np.uint8], npt.NDArray[np.float32]]) -> RenderedFrame:

@@ -44,7 +44,7 @@ class Texture:
     def from_image(cls, img: npt.NDArray[np.uint8], source: str, min_side: int = 8) -> Texture:
         levels = [np.ascontiguousarray(img)]
         while min(levels[-1].shape[:2]) // 2 >= min_side:
-            levels.append(cv2.pyrDown(levels[-1]))
+            levels.append(np.asarray(cv2.pyrDown(levels[-1]), dtype=np.uint8))  # OpenCV keeps the dtype
         return cls(tuple(levels), source)
 
     def level_for(self, projected_px: float) -> npt.NDArray[np.uint8]:
