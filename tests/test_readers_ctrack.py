@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import cv2
@@ -171,41 +171,55 @@ def test_malformed_frames_csv(tmp_path: Path, line: int, content: str, match: st
     assert err.value.path == out / "frames.csv" and err.value.line == line
 
 
-def test_malformed_meta_and_missing_files(tmp_path: Path) -> None:
-    out = write_sequence(tmp_path / "s", "s", 25.0, make_frames(), make_flags(), {})
+def _set_meta(out: Path, **changes: object) -> None:
     meta = json.loads((out / "sequence.json").read_text())
-    (out / "sequence.json").write_text(json.dumps({**meta, "frames": N + 1}))
-    with pytest.raises(DatasetError, match=r"frames\.csv:line 8: 6 frame rows but sequence.json says 7"):
-        open_sequence(out)
-    (out / "sequence.json").write_text(json.dumps({**meta, "version": 2}))
-    with pytest.raises(DatasetError, match="version 2"):
-        open_sequence(out)
-    (out / "sequence.json").write_text(json.dumps({**meta, "has_depth": "yes"}))
-    with pytest.raises(DatasetError, match="has_depth"):
-        open_sequence(out)
-    (out / "sequence.json").write_bytes(b'{"format": "ctrack", "name": "\xff"}')
-    with pytest.raises(DatasetError, match=r"sequence\.json: not UTF-8 text") as err:
-        open_sequence(out)
-    assert err.value.path == out / "sequence.json"
-    (out / "sequence.json").write_text("{\n  \"format\": \"ctrack\",\n  oops\n}\n")
-    with pytest.raises(DatasetError, match=r"sequence\.json:line 3: invalid JSON"):
-        open_sequence(out)
-    (out / "sequence.json").write_text(json.dumps(meta))
-    (out / "depth" / "000003.png").unlink()
-    with pytest.raises(DatasetError, match=r"depth/000003\.png \(frame 3\): missing"):
-        open_sequence(out)
+    (out / "sequence.json").write_text(json.dumps({**meta, **changes}))
 
 
-def test_broken_images_fail_when_the_frame_loads(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    "damage, path, match",
+    [
+        pytest.param(lambda out: _set_meta(out, frames=N + 1), "frames.csv",
+                     r"frames\.csv:line 8: 6 frame rows but sequence.json says 7", id="frame-count"),
+        pytest.param(lambda out: _set_meta(out, version=2), "sequence.json", "version 2", id="version"),
+        pytest.param(lambda out: _set_meta(out, has_depth="yes"), "sequence.json", "has_depth", id="has-depth-type"),
+        pytest.param(lambda out: (out / "sequence.json").write_bytes(b'{"format": "ctrack", "name": "\xff"}'),
+                     "sequence.json", r"sequence\.json: not UTF-8 text", id="not-utf8"),
+        pytest.param(lambda out: (out / "sequence.json").write_text("{\n  \"format\": \"ctrack\",\n  oops\n}\n"),
+                     "sequence.json", r"sequence\.json:line 3: invalid JSON", id="invalid-json"),
+        pytest.param(lambda out: (out / "depth" / "000003.png").unlink(), "depth/000003.png",
+                     r"depth/000003\.png \(frame 3\): missing", id="missing-depth-frame"),
+    ],
+)
+def test_malformed_meta_and_missing_files(tmp_path: Path, damage: Callable[[Path], object], path: str,
+                                          match: str) -> None:
     out = write_sequence(tmp_path / "s", "s", 25.0, make_frames(), make_flags(), {})
-    jpg = out / "colour" / "000002.jpg"
-    jpg.write_bytes(jpg.read_bytes()[: 200])
-    seq = open_sequence(out)  # structure is fine; the damage shows when frame 2 is decoded
-    seq.frame(1)
-    with pytest.raises(DatasetError, match=r"000002\.jpg \(frame 2\): truncated JPEG"):
-        seq.frame(2)
-    png = out / "depth" / "000004.png"
+    damage(out)
+    with pytest.raises(DatasetError, match=match) as err:
+        open_sequence(out)
+    assert err.value.path == out / path
+
+
+def _half_size_depth_png(path: Path) -> None:
     ok, buf = cv2.imencode(".png", np.zeros((H // 2, W // 2), np.uint16))
-    png.write_bytes(buf.tobytes())
-    with pytest.raises(DatasetError, match=rf"000004\.png \(frame 4\): depth is {W // 2}x{H // 2} but colour is {W}x{H}"):
-        seq.frame(4)
+    path.write_bytes(buf.tobytes())
+
+
+@pytest.mark.parametrize(
+    "file, damage, frame, match",
+    [
+        pytest.param("colour/000002.jpg", lambda p: p.write_bytes(p.read_bytes()[:200]), 2,
+                     r"000002\.jpg \(frame 2\): truncated JPEG", id="truncated-jpeg"),
+        pytest.param("depth/000004.png", _half_size_depth_png, 4,
+                     rf"000004\.png \(frame 4\): depth is {W // 2}x{H // 2} but colour is {W}x{H}", id="depth-size"),
+    ],
+)
+def test_broken_images_fail_when_the_frame_loads(tmp_path: Path, file: str, damage: Callable[[Path], object],
+                                                 frame: int, match: str) -> None:
+    out = write_sequence(tmp_path / "s", "s", 25.0, make_frames(), make_flags(), {})
+    damage(out / file)
+    seq = open_sequence(out)  # the folder's structure is fine: the damage shows when the frame decodes
+    seq.frame(frame - 1)
+    with pytest.raises(DatasetError, match=match) as err:
+        seq.frame(frame)
+    assert err.value.path == out / file and err.value.frame == frame

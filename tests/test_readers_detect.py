@@ -54,22 +54,31 @@ def test_detection_by_content(tmp_path: Path, fmt: str) -> None:
     assert isinstance(open_sequence(folder, format=fmt), FORMATS[fmt])
 
 
-def test_override_and_unknown_layouts(tmp_path: Path) -> None:
-    vot = make_vot(tmp_path)
-    with pytest.raises(DatasetError, match="img/ folder does not exist"):
-        open_sequence(vot, format="otb")
-    with pytest.raises(DatasetError, match="unknown format 'kitti'"):
-        open_sequence(vot, format="kitti")
-    empty = tmp_path / "empty"
-    empty.mkdir()
-    with pytest.raises(DatasetError, match="unrecognised sequence layout.*otb: img/, groundtruth_rect.txt"):
-        open_sequence(empty)
-    a_file = tmp_path / "file.txt"
-    a_file.write_text("x")
-    with pytest.raises(DatasetError, match="not a folder"):
-        open_sequence(a_file)
-    with pytest.raises(DatasetError, match="does not exist"):
-        open_sequence(tmp_path / "missing")
+def _empty_folder(tmp: Path) -> Path:
+    (tmp / "empty").mkdir()
+    return tmp / "empty"
+
+
+def _a_file(tmp: Path) -> Path:
+    (tmp / "file.txt").write_text("x")
+    return tmp / "file.txt"
+
+
+@pytest.mark.parametrize(
+    "make, format, match",
+    [
+        pytest.param(make_vot, "otb", "img/ folder does not exist", id="vot-read-as-otb"),
+        pytest.param(make_vot, "kitti", "unknown format 'kitti'", id="unknown-format"),
+        pytest.param(_empty_folder, None, "unrecognised sequence layout.*otb: img/, groundtruth_rect.txt",
+                     id="empty-folder"),
+        pytest.param(_a_file, None, "not a folder", id="a-file"),
+        pytest.param(lambda tmp: tmp / "missing", None, "does not exist", id="missing"),
+    ],
+)
+def test_override_and_unknown_layouts(tmp_path: Path, make: Callable[[Path], Path], format: str | None,
+                                      match: str) -> None:
+    with pytest.raises(DatasetError, match=match):
+        open_sequence(make(tmp_path), format=format)
 
 
 def test_marker_files_win_over_other_layouts(tmp_path: Path) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -97,17 +98,25 @@ def test_malformed_gt(tmp_path: Path, gt_text: str, line: int, match: str) -> No
     assert f"groundtruth_rect.txt:line {line}:" in str(err.value)
 
 
-def test_missing_folder_gt_and_img(tmp_path: Path) -> None:
-    with pytest.raises(DatasetError, match="does not exist"):
-        open_sequence(tmp_path / "nope")
-    with pytest.raises(DatasetError, match="does not exist"):
-        open_sequence(tmp_path / "nope", format="otb")
-    folder = otb_copy(tmp_path, "Deer", n_images=3)
+def _without_gt(tmp: Path) -> Path:
+    folder = otb_copy(tmp, "Deer", n_images=3)
     (folder / "groundtruth_rect.txt").unlink()
-    with pytest.raises(DatasetError, match=r"groundtruth_rect\.txt: missing"):
-        open_sequence(folder, format="otb")
-    with pytest.raises(DatasetError, match="img/ folder does not exist"):
-        open_sequence(tmp_path, format="otb")
+    return folder
+
+
+@pytest.mark.parametrize(
+    "make, format, match",
+    [
+        pytest.param(lambda tmp: tmp / "nope", None, "does not exist", id="no-folder-detected"),
+        pytest.param(lambda tmp: tmp / "nope", "otb", "does not exist", id="no-folder-as-otb"),
+        pytest.param(_without_gt, "otb", r"groundtruth_rect\.txt: missing", id="no-gt"),
+        pytest.param(lambda tmp: tmp, "otb", "img/ folder does not exist", id="no-img"),
+    ],
+)
+def test_missing_folder_gt_and_img(tmp_path: Path, make: Callable[[Path], Path], format: str | None,
+                                   match: str) -> None:
+    with pytest.raises(DatasetError, match=match):
+        open_sequence(make(tmp_path), format=format)
 
 
 def test_start_frame_and_second_target_options(tmp_path: Path) -> None:
@@ -131,16 +140,22 @@ def test_gap_in_image_numbering(tmp_path: Path) -> None:
     assert err.value.frame == 2
 
 
-def test_broken_images_raise_when_loaded(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    "damage, frame, match",
+    [
+        pytest.param(lambda p: truncate_file(p, 5000), 1, r"img/0002\.jpg \(frame 1\): truncated JPEG", id="truncated"),
+        pytest.param(lambda p: replace_with_bytes(p, b"this is not an image"), 2,
+                     r"img/0003\.jpg \(frame 2\): not a JPEG or PNG", id="not-an-image"),
+        pytest.param(lambda p: replace_with_bytes(p, jpg_bytes(np.zeros((10, 10, 3), np.uint8))), 3,
+                     r"img/0004\.jpg \(frame 3\): colour is 10x10 but earlier frames are 704x400", id="size"),
+    ],
+)
+def test_broken_images_raise_when_loaded(tmp_path: Path, damage: Callable[[Path], None], frame: int,
+                                         match: str) -> None:
     folder = otb_copy(tmp_path, "Deer", n_images=4)
-    truncate_file(folder / "img" / "0002.jpg", 5000)
-    replace_with_bytes(folder / "img" / "0003.jpg", b"this is not an image")
-    replace_with_bytes(folder / "img" / "0004.jpg", jpg_bytes(np.zeros((10, 10, 3), np.uint8)))
-    seq = open_sequence(folder)
+    damage(folder / "img" / f"{frame + 1:04d}.jpg")
+    seq = open_sequence(folder)  # the folder's structure is fine: the damage shows when the frame decodes
     assert seq.frame(0).colour_bgr.shape == (400, 704, 3)
-    with pytest.raises(DatasetError, match=r"img/0002\.jpg \(frame 1\): truncated JPEG"):
-        seq.frame(1)
-    with pytest.raises(DatasetError, match=r"img/0003\.jpg \(frame 2\): not a JPEG or PNG"):
-        seq.frame(2)
-    with pytest.raises(DatasetError, match=r"img/0004\.jpg \(frame 3\): colour is 10x10 but earlier frames are 704x400"):
-        seq.frame(3)
+    with pytest.raises(DatasetError, match=match) as err:
+        seq.frame(frame)
+    assert err.value.frame == frame

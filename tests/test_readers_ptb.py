@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -174,70 +175,95 @@ def _set_json(path: Path, **changes: object) -> None:
     (path / "frames.json").write_text(json.dumps(meta))
 
 
-@pytest.mark.shared_data
-def test_malformed_structure(tmp_path: Path) -> None:
-    folder = make_ptb(tmp_path, "new_ex_occ4", n_frames=5)
+def _depth_ids(folder: Path, ids: list[object]) -> Path:
+    _set_json(folder, depthFrameID=ids)
+    return folder / "frames.json"
+
+
+def _gt(folder: Path, text: str) -> Path:
     gt = folder / "new_ex_occ4.txt"
-    good_gt = gt.read_text()
+    gt.write_text(text)
+    return gt
+
+
+def _raw_frames_json(folder: Path, data: bytes) -> Path:
+    (folder / "frames.json").write_bytes(data)
+    return folder / "frames.json"
+
+
+def _drop_colour_frame_3(folder: Path) -> Path:
     meta = json.loads((folder / "frames.json").read_text())
-
-    _set_json(folder, depthFrameID=meta["depthFrameID"][:4])
-    with pytest.raises(DatasetError, match="depthFrameID has 4 entries but length = 5"):
-        open_sequence(folder)
-    _set_json(folder, depthFrameID=meta["depthFrameID"][:4] + ["x"])
-    with pytest.raises(DatasetError, match=r"depthFrameID\[4\] = 'x'") as err:
-        open_sequence(folder)
-    assert err.value.frame == 4
-    _set_json(folder, depthFrameID=meta["depthFrameID"])
-
-    gt.write_text(good_gt + "1,2,3,4,6\n")
-    with pytest.raises(DatasetError, match="6 GT lines but only 5 frames") as err:
-        open_sequence(folder)
-    assert err.value.line == 6 and err.value.path == gt
-    gt.write_text(good_gt.replace("131,214,84,267,3", "131,214,84"))
-    with pytest.raises(DatasetError, match="3 fields") as err:
-        open_sequence(folder)
-    assert err.value.line == 3
-    gt.write_text(good_gt.replace("131,214,84,267,3", "131,214,NaN,267,3"))
-    with pytest.raises(DatasetError, match="partly NaN"):
-        open_sequence(folder)
-    gt.write_text(good_gt)
-
-    (folder / "frames.json").write_text("{not json")
-    with pytest.raises(DatasetError, match=r"frames\.json:line 1: invalid JSON"):
-        open_sequence(folder)
-    (folder / "frames.json").write_bytes(b'{"length": 5, "path": "\xff"}')
-    with pytest.raises(DatasetError, match=r"frames\.json: not UTF-8 text") as err:
-        open_sequence(folder)
-    assert err.value.path == folder / "frames.json"
-    (folder / "frames.json").write_text("[1, 2]")
-    with pytest.raises(DatasetError, match=r"frames\.json: expected a JSON object"):
-        open_sequence(folder)
-    (folder / "frames.json").write_text(json.dumps(meta))
-
     missing = folder / "rgb" / f"r-{meta['imageTimestamp'][3]}-{meta['imageFrameID'][3]}.png"
     missing.unlink()
-    with pytest.raises(DatasetError, match=r"missing \(frames\.json lists it\)") as err:
+    return missing
+
+
+def _meta(folder: Path) -> dict[str, list[object]]:
+    return json.loads((folder / "frames.json").read_text())
+
+
+def _gt_text(folder: Path) -> str:
+    return (folder / "new_ex_occ4.txt").read_text()
+
+
+# Each row breaks one thing in a good 5-frame folder; damage returns the file the error must name.
+@pytest.mark.shared_data
+@pytest.mark.parametrize(
+    "damage, match, line, frame",
+    [
+        pytest.param(lambda f: _depth_ids(f, _meta(f)["depthFrameID"][:4]),
+                     "depthFrameID has 4 entries but length = 5", None, None, id="depth-ids-short"),
+        pytest.param(lambda f: _depth_ids(f, _meta(f)["depthFrameID"][:4] + ["x"]),
+                     r"depthFrameID\[4\] = 'x'", None, 4, id="depth-id-not-a-number"),
+        pytest.param(lambda f: _gt(f, _gt_text(f) + "1,2,3,4,6\n"), "6 GT lines but only 5 frames", 6, None,
+                     id="gt-too-long"),
+        pytest.param(lambda f: _gt(f, _gt_text(f).replace("131,214,84,267,3", "131,214,84")), "3 fields", 3, None,
+                     id="gt-3-fields"),
+        pytest.param(lambda f: _gt(f, _gt_text(f).replace("131,214,84,267,3", "131,214,NaN,267,3")), "partly NaN",
+                     None, None, id="gt-partly-nan"),
+        pytest.param(lambda f: _raw_frames_json(f, b"{not json"), r"frames\.json:line 1: invalid JSON", 1, None,
+                     id="invalid-json"),
+        pytest.param(lambda f: _raw_frames_json(f, b'{"length": 5, "path": "\xff"}'), r"frames\.json: not UTF-8 text",
+                     None, None, id="not-utf8"),
+        pytest.param(lambda f: _raw_frames_json(f, b"[1, 2]"), r"frames\.json: expected a JSON object", None, None,
+                     id="not-an-object"),
+        pytest.param(_drop_colour_frame_3, r"missing \(frames\.json lists it\)", None, 3, id="missing-colour-frame"),
+    ],
+)
+def test_malformed_structure(tmp_path: Path, damage: Callable[[Path], Path], match: str, line: int | None,
+                             frame: int | None) -> None:
+    folder = make_ptb(tmp_path, "new_ex_occ4", n_frames=5)
+    damaged = damage(folder)
+    with pytest.raises(DatasetError, match=match) as err:
         open_sequence(folder)
-    assert err.value.path == missing and err.value.frame == 3
+    assert err.value.path == damaged
+    if line is not None:
+        assert err.value.line == line
+    if frame is not None:
+        assert err.value.frame == frame
 
 
 @pytest.mark.shared_data
-def test_broken_depth_frames(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    "damage, frame, match",
+    [
+        pytest.param(lambda p: replace_with_bytes(p, png_bytes(np.zeros((240, 320), np.uint16))), 2,
+                     r"\(frame 2\): depth is 320x240 but colour is 640x480", id="size"),
+        pytest.param(lambda p: truncate_file(p, 1000), 3, r"\(frame 3\): truncated PNG", id="truncated"),
+        pytest.param(lambda p: replace_with_bytes(p, png_bytes(np.zeros((PTB_H, PTB_W), np.uint8))), 4,
+                     r"\(frame 4\): expected a 16-bit single-channel depth PNG, got uint8", id="8-bit"),
+    ],
+)
+def test_broken_depth_frames(tmp_path: Path, damage: Callable[[Path], None], frame: int, match: str) -> None:
     folder = make_ptb(tmp_path, "new_ex_occ4", n_frames=5)
-    meta = json.loads((folder / "frames.json").read_text())
-    depth = [folder / "depth" / f"d-{t}-{i}.png" for t, i in zip(meta["depthTimestamp"], meta["depthFrameID"])]
-    replace_with_bytes(depth[2], png_bytes(np.zeros((240, 320), np.uint16)))
-    truncate_file(depth[3], 1000)
-    replace_with_bytes(depth[4], png_bytes(np.zeros((PTB_H, PTB_W), np.uint8)))
-    seq = open_sequence(folder)
-    seq.frame(1)
-    with pytest.raises(DatasetError, match=r"\(frame 2\): depth is 320x240 but colour is 640x480"):
-        seq.frame(2)
-    with pytest.raises(DatasetError, match=r"\(frame 3\): truncated PNG"):
-        seq.frame(3)
-    with pytest.raises(DatasetError, match=r"\(frame 4\): expected a 16-bit single-channel depth PNG, got uint8"):
-        seq.frame(4)
+    meta = _meta(folder)
+    depth = folder / "depth" / f"d-{meta['depthTimestamp'][frame]}-{meta['depthFrameID'][frame]}.png"
+    damage(depth)
+    seq = open_sequence(folder)  # the folder's structure is fine: the damage shows when the frame decodes
+    seq.frame(frame - 1)
+    with pytest.raises(DatasetError, match=match) as err:
+        seq.frame(frame)
+    assert err.value.path == depth and err.value.frame == frame
 
 
 @pytest.mark.shared_data

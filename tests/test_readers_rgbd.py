@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -148,19 +149,31 @@ def test_vot_malformed_text(tmp_path: Path, gt_lines: list[str], tags: dict[str,
     assert err.value.path == folder / path and err.value.line == line
 
 
-def test_vot_missing_and_broken_frames(tmp_path: Path) -> None:
+def test_vot_missing_frame(tmp_path: Path) -> None:
     folder = make_vot(tmp_path)
     (folder / "depth" / "00000003.png").unlink()
-    with pytest.raises(DatasetError, match=r"depth/00000003\.png \(frame 2\): missing"):
+    with pytest.raises(DatasetError, match=r"depth/00000003\.png \(frame 2\): missing") as err:
         open_sequence(folder)
-    (folder / "depth" / "00000003.png").write_bytes(png_bytes(small_depth_mm(2)))
-    replace_with_bytes(folder / "color" / "00000002.jpg", jpg_bytes(small_colour(1))[:-300])
-    replace_with_bytes(folder / "depth" / "00000004.png", png_bytes(np.zeros((SMALL_H, SMALL_W + 1), np.uint16)))
-    seq = open_sequence(folder)
-    with pytest.raises(DatasetError, match=r"color/00000002\.jpg \(frame 1\): truncated JPEG"):
-        seq.frame(1)
-    with pytest.raises(DatasetError, match=r"00000004\.png \(frame 3\): depth is 65x48 but colour is 64x48"):
-        seq.frame(3)
+    assert err.value.path == folder / "depth" / "00000003.png"
+
+
+@pytest.mark.parametrize(
+    "file, data, frame, match",
+    [
+        pytest.param("color/00000002.jpg", lambda: jpg_bytes(small_colour(1))[:-300], 1,
+                     r"color/00000002\.jpg \(frame 1\): truncated JPEG", id="truncated-jpeg"),
+        pytest.param("depth/00000004.png", lambda: png_bytes(np.zeros((SMALL_H, SMALL_W + 1), np.uint16)), 3,
+                     r"00000004\.png \(frame 3\): depth is 65x48 but colour is 64x48", id="depth-size"),
+    ],
+)
+def test_vot_broken_frame_fails_when_loaded(tmp_path: Path, file: str, data: Callable[[], bytes], frame: int,
+                                            match: str) -> None:
+    folder = make_vot(tmp_path)
+    replace_with_bytes(folder / file, data())
+    seq = open_sequence(folder)  # the folder's structure is fine: the damage shows when the frame decodes
+    seq.frame(frame - 1)
+    with pytest.raises(DatasetError, match=match):
+        seq.frame(frame)
 
 
 # ---------------------------------------------------------------- UvA turntable (real, mask-derived GT)

@@ -8,6 +8,7 @@ import json
 import random
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -119,17 +120,24 @@ def test_unchanged_edit_is_not_recorded(store: Store) -> None:
     assert store.revision("s1") == 1 and len(store.history("s1")) == 1
 
 
-def test_bad_edits_change_nothing(store: Store) -> None:
+@pytest.mark.parametrize(
+    "edit, error, match",
+    [
+        pytest.param(lambda s: s.set_box("s1", 20, (1, 1, 5, 5)), ValueError, "frame 20 out of range 0..19",
+                     id="frame-out-of-range"),
+        pytest.param(lambda s: s.set_box("s1", 1, (1, 1, 0, 5)), ValueError, "positive width", id="zero-width"),
+        pytest.param(lambda s: s.set_flags("s1", 5, occluded=True), StoreError, "frame 5: not annotated",
+                     id="flags-on-unlabelled"),
+        # A batch with one bad frame is refused as a whole.
+        pytest.param(lambda s: s.apply_batch("s1", {1: Label(BoxXYWH(1, 1, 2, 2)), -1: None}), ValueError,
+                     "frame -1", id="batch-with-a-bad-frame"),
+    ],
+)
+def test_bad_edits_change_nothing(store: Store, edit: Callable[[Store], object], error: type[Exception],
+                                  match: str) -> None:
     store.set_box("s1", 0, (1, 1, 5, 5))
-    with pytest.raises(ValueError, match="frame 20 out of range 0..19"):
-        store.set_box("s1", 20, (1, 1, 5, 5))
-    with pytest.raises(ValueError, match="positive width"):
-        store.set_box("s1", 1, (1, 1, 0, 5))
-    with pytest.raises(StoreError, match="frame 5: not annotated"):
-        store.set_flags("s1", 5, occluded=True)
-    # A batch with one bad frame is refused as a whole.
-    with pytest.raises(ValueError, match="frame -1"):
-        store.apply_batch("s1", {1: Label(BoxXYWH(1, 1, 2, 2)), -1: None})
+    with pytest.raises(error, match=match):
+        edit(store)
     assert store.revision("s1") == 1
     assert [a.frame for a in store.annotations("s1")] == [0]
 

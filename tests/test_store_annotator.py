@@ -3,11 +3,13 @@ decided inside the edit's transaction, exact writes kept apart."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 from app.cli import main
+from sessions.annotator import Annotator
 from sessions.store import Origin, Store
 from tests.fixtures_readers import otb_copy
 from tracker.types import BoxXYWH
@@ -85,17 +87,26 @@ def test_exact_writes_set_only_the_frames_given(home: Path) -> None:
         assert [a.frame for a in s.annotations("cli")] == list(range(7))
 
 
-def test_a_refused_edit_writes_nothing(home: Path, capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        pytest.param(lambda ann: ann.set_occluded(3, True, "a"), "frame 3 has no box to flag occluded",
+                     id="occluded-without-box"),
+        pytest.param(lambda ann: ann.make_keyframe(5, "a"), "frame 5 is unlabelled", id="keyframe-of-unlabelled"),
+        pytest.param(lambda ann: ann.set_box(12, BoxXYWH(1, 1, 5, 5), "a"), "frame 12 outside 0..11",
+                     id="frame-out-of-range"),
+    ],
+)
+def test_a_refused_edit_writes_nothing(home: Path, edit: Callable[[Annotator], object], match: str) -> None:
     with Store(home) as s:
         ann = s.annotator("web")
         ann.set_absent(3, "a")
         rev = ann.revision
-        with pytest.raises(ValueError, match="frame 3 has no box to flag occluded"):
-            ann.set_occluded(3, True, "a")
-        with pytest.raises(ValueError, match="frame 5 is unlabelled"):
-            ann.make_keyframe(5, "a")
-        with pytest.raises(ValueError, match="frame 12 outside 0..11"):
-            ann.set_box(12, BoxXYWH(1, 1, 5, 5), "a")
-        assert s.revision("web") == rev
+        with pytest.raises(ValueError, match=match):
+            edit(ann)
+        assert s.revision("web") == rev and ann.revision == rev
+
+
+def test_a_refused_cli_edit_says_why(home: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["session", "edit", "web", "7", "--delete", "--home", str(home)]) == 2
     assert capsys.readouterr().err.strip().endswith("frame 7 has no annotation to delete")
