@@ -117,6 +117,10 @@ class Server:
             hook = getattr(m, "on_server", None)
             if hook is not None:
                 hook(self.ctx, self.viser)
+        for m in modules:
+            hook = getattr(m, "on_serve", None)  # the same, with serve's arguments (e.g. --live)
+            if hook is not None:
+                hook(self.ctx, self.viser, args)
         self.ctx.start_polling()
         if self.rerun is not None:
             self.rerun.attach(self.ctx)

@@ -119,3 +119,45 @@ def test_recording_names_are_new_and_checked(scene: Path, store: Store) -> None:
                 live.start_recording(bad)
     finally:
         live.stop()
+
+
+def test_serve_has_a_live_tab_only_with_live(scene: Path, tmp_path: Path) -> None:
+    import argparse
+
+    from app.server import Server
+    from app.web.context import PANELS, ServeConfig
+
+    def names() -> set[str]:
+        return {p.name for p in PANELS}
+
+    config = ServeConfig(home=tmp_path / "home", port=0, sequence=scene)
+    args = argparse.Namespace(live=f"replay:{scene}@15", live_tracker="ct-kalman", live_preset=None)
+    srv = Server(config, args)
+    try:
+        assert "live" in names()
+        wait_for(lambda: srv.ctx is not None and _display(srv).service.status().phase in ("streaming", "ended"),
+                 "the stream", 60)
+    finally:
+        srv.stop()
+    assert "live" not in names() and not _display(srv).service.running
+    plain = Server(config, argparse.Namespace(live=None))
+    try:
+        assert "live" not in names()
+    finally:
+        plain.stop()
+
+
+def test_serve_refuses_live_options_without_live_and_an_unknown_scheme(tmp_path: Path,
+                                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    from app.cli import main
+
+    assert main(["serve", "--home", str(tmp_path), "--live-tracker", "ct"]) != 0
+    assert main(["serve", "--home", str(tmp_path), "--live", "webcam:0"]) != 0
+    err = capsys.readouterr().err
+    assert "--live-tracker without --live" in err and "--live 'webcam:0': expected one of" in err
+
+
+def _display(srv):
+    from app.web.live_panel import _DISPLAYS
+
+    return _DISPLAYS[srv.ctx]

@@ -41,6 +41,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rerun-host", default=None, metavar="H",
                    help="interface for rerun (default: --host). rerun has no access control: it must be loopback, "
                    "so with a non-loopback --host pass --rerun-host 127.0.0.1 and use an SSH tunnel")
+    from app.commands.record import SOURCE_HELP
+
+    p.add_argument("--live", default=None, metavar="SOURCE",
+                   help="add a Live tab streaming SOURCE through a tracker (draw a box to start it; record new "
+                   "sessions): " + SOURCE_HELP)
+    p.add_argument("--live-tracker", default=None, metavar="NAME", help="tracker of the Live tab (default rgbd)")
+    p.add_argument("--live-preset", default=None, metavar="P", help="its parameter preset (default: default)")
     from app.server import add_extension_arguments
 
     add_extension_arguments(p)
@@ -58,6 +65,18 @@ def run(args: argparse.Namespace) -> int:
                                       ("--rerun-host", args.rerun_host)) if v is not None]
         if given:
             raise ValueError(f"{', '.join(given)} without --rerun: add --rerun to serve rerun's viewer")
+    if args.live is None:
+        given = [flag for flag, v in (("--live-tracker", args.live_tracker), ("--live-preset", args.live_preset))
+                 if v is not None]
+        if given:
+            raise ValueError(f"{', '.join(given)} without --live: add --live SOURCE")
+    else:
+        from sessions.sources import SCHEMES
+
+        scheme = args.live.partition(":")[0]
+        if ":" not in args.live or scheme not in SCHEMES:  # anything else (no device ...) the Live tab says
+            raise ValueError(f"--live {args.live!r}: expected one of " + ", ".join(f"{s}:" for s in SCHEMES)
+                             + " (e.g. realsense:, openni:, freenect:0, replay:DIR@30)")
     if args.sequence is not None and not args.sequence.is_dir():
         raise FileNotFoundError(f"--sequence {args.sequence}: not a folder")
     home = (args.home or default_home()).resolve()

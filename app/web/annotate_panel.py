@@ -135,7 +135,7 @@ class AnnotatePanel(Panel):
     # -- mouse ------------------------------------------------------------------------------
     def _on_rect(self, uv_min, uv_max) -> None:
         v = self.view
-        if v.view is None or v.letterbox is None or v.ctx.gt is None:
+        if v.view is None or v.letterbox is None or v.ctx.gt is None or v.canvas_owner is not None:
             return
         if v.band_shown and rect_touches_band(tuple(uv_min), tuple(uv_max), v.view, v.letterbox):
             return  # a drag to or from the timeline band under the image is not a box
@@ -146,7 +146,7 @@ class AnnotatePanel(Panel):
 
     def _on_shift_click(self, uv) -> None:
         v = self.view
-        if v.view is None or v.letterbox is None or v.ctx.gt is None:
+        if v.view is None or v.letterbox is None or v.ctx.gt is None or v.canvas_owner is not None:
             return
         x, y, half = canvas_to_frame(uv[0], uv[1], v.view, v.letterbox)
         cur = v.ctx.gt.get(v.index)

@@ -35,7 +35,8 @@ Extending (tuning panels, runs, presenter mode plug in here, nothing else change
 * **Server hooks.** An extension module may define ``add_arguments(parser)`` (extra ``serve``
   flags), ``create_server(config, args) -> viser.ViserServer | None`` (build the viser server
   itself, e.g. behind an access-token check; None = the default) and ``on_server(ctx, server)``
-  (called once the context and the server exist, before any tab is built).
+  (called once the context and the server exist, before any tab is built); ``on_serve(ctx, server, args)``
+  is called after every ``on_server``, with serve's parsed arguments (e.g. ``--live``; None in tests).
 * **Errors.** Wrap UI callbacks with :func:`ClientView.guarded`: a failure becomes a notification,
   never a traceback in the browser.
 """
@@ -73,6 +74,7 @@ EXTENSION_MODULES: list[str] = [
     "app.web.panels",
     "app.tuning.extension",
     "app.web.help",
+    "app.web.live_panel",
 ]
 
 
@@ -477,6 +479,9 @@ class ClientView:
         self.band: BandSource | None = None  # e.g. the tuning timeline; clicked via render.canvas_to_band
         self.band_shown = False  # whether the image last sent has the band
         self.last_latency_ms: float | None = None
+        # Set by a panel that draws the canvas itself (the Live tab's stream): the tab's frame redraws are
+        # skipped and the Annotate tab ignores box gestures until release_canvas().
+        self.canvas_owner: str | None = None
         self._zoom_box = None
         self._sent_key: tuple[Any, ...] | None = None  # what the last image sent showed
         self._warned: set[str] = set()  # damaged-image warnings already shown in this tab
@@ -550,6 +555,12 @@ class ClientView:
         self.overlays = [o for o in self.overlays if o.name != name]
         self.request_redraw()
 
+    def release_canvas(self) -> None:
+        """Give the canvas back to the tab's frames (after ``canvas_owner`` was set): redrawn now."""
+        self.canvas_owner = None
+        self._sent_key = None  # the image on screen is the other panel's
+        self.request_redraw()
+
     def set_canvas(self, width: float, height: float) -> None:
         if (width, height) != self.canvas_wh and width > 0 and height > 0:
             self.canvas_wh = (width, height)
@@ -615,7 +626,7 @@ class ClientView:
 
     def _redraw(self) -> None:
         frames = self.ctx.frames
-        if frames is None:
+        if frames is None or self.canvas_owner is not None:
             return
         index = self.index
         entry = frames.get(index)

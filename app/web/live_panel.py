@@ -1,0 +1,323 @@
+"""The Live tab of ``ctrack serve --live SOURCE``: the stream as it happens, with the tracker's box, its
+feedback state and Table 1 row; a box drawn on the image starts (or restarts) the tracker; Record saves
+a new session.
+
+One :class:`~app.live.service.LiveService` per server runs the shared live loop
+(:class:`app.live.run.LiveTracker`, the one ``ctrack live`` runs). Its loop thread only hands each frame
+to :class:`LiveDisplay`, a mailbox with its own thread: the newest frame is drawn and sent to every tab
+showing the stream; a frame that arrives while the last one is still being sent replaces it (counted as
+"not drawn"), so neither a slow browser nor the JPEG encoding can hold the tracker up.
+
+**Frame-to-screen latency** (shown per tab): from the moment the host received the frame from the
+camera (``CapturedFrame.received_s``) to the moment its image — tracked, drawn, JPEG-encoded — was
+handed to this tab's websocket. It covers the capture hand-off, the tracker's step, the wait for the
+display thread, drawing and encoding. It does not cover the network or the browser's decode and paint
+(a few ms on loopback; more on a remote viewer's link), nor the sensor's own exposure and USB
+transfer before the host got the frame.
+
+While a tab shows the stream it owns that tab's canvas (``ClientView.canvas_owner``): the Annotate
+tab's frames are not drawn and its box gestures are ignored; untick *Show the live stream* (or open the
+recorded session) to annotate. A watch-only viewer (``--viewer-token``) sees the stream and the status,
+has no Start/Stop/Record controls, and a box drawn on a viewer's tab is refused (``for_editors``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import sys
+import threading
+import time
+import weakref
+from typing import Any
+
+import numpy as np
+
+from app.live.service import LiveFrame, LiveService, ServiceStatus
+from app.tuning.access import for_editors
+from app.web import render
+from app.web.context import PANELS, AppContext, ClientView, Panel, PanelSpec, register_panel
+
+TAB = "Live"
+#: Box colour of the live tracker (BGR, as render.BoxDraw takes; orange), and its banner colours (RGB).
+COLOUR_LIVE = (0, 140, 255)
+_BANNER = {"tracking": (120, 230, 120), "lost": (255, 90, 90), "recovering": (255, 200, 0)}
+#: How often the status lines are refreshed, s (frames are sent as they come).
+STATUS_PERIOD_S = 0.25
+#: The window of the latency shown, s.
+LATENCY_WINDOW_S = 2.0
+
+_DISPLAYS: weakref.WeakKeyDictionary[AppContext, LiveDisplay] = weakref.WeakKeyDictionary()
+
+
+class LiveDisplay:
+    """The server's display thread: newest frame to every tab showing the stream; status lines."""
+
+    def __init__(self, service: LiveService) -> None:
+        self.service = service
+        self.panels: list[LivePanel] = []
+        self.not_drawn = 0
+        """Frames the display replaced with a newer one before drawing them (the tracker saw them)."""
+        self.samples_ms: list[float] = []  # every frame-to-screen latency of this server, for its exit line
+        self._cv = threading.Condition()
+        self._latest: LiveFrame | None = None
+        self._poked = False
+        self._closed = False
+        self._thread = threading.Thread(target=self._body, name="live-display", daemon=True)
+        self._thread.start()
+
+    def offer(self, lf: LiveFrame) -> None:
+        """Called on the live loop's thread: O(1), never waits for the browser."""
+        with self._cv:
+            if self._latest is not None:
+                self.not_drawn += 1
+            self._latest = lf
+            self._cv.notify()
+
+    def poke(self) -> None:
+        """Refresh the status lines now (the phase, the recording or an error changed)."""
+        with self._cv:
+            self._poked = True
+            self._cv.notify()
+
+    def add(self, panel: LivePanel) -> None:
+        with self._cv:
+            self.panels = [*self.panels, panel]
+
+    def remove(self, panel: LivePanel) -> None:
+        with self._cv:
+            self.panels = [p for p in self.panels if p is not panel]
+
+    def _body(self) -> None:
+        last_status = 0.0
+        while True:
+            with self._cv:
+                self._cv.wait_for(lambda: self._latest is not None or self._poked or self._closed, STATUS_PERIOD_S)
+                if self._closed:
+                    return
+                lf, self._latest = self._latest, None
+                poked, self._poked = self._poked, False
+                panels = self.panels
+            if lf is not None:
+                depth_vis = render.colourise_depth(lf.frame.depth_m, lf.frame.colour_bgr.shape[:2])
+                for p in panels:
+                    ms = p.show(lf, depth_vis)
+                    if ms is not None:
+                        self.samples_ms.append(ms)
+            now = time.perf_counter()
+            if poked or now - last_status >= STATUS_PERIOD_S:
+                status = self.service.status()
+                for p in panels:
+                    p.show_status(status, self.not_drawn)
+                last_status = now
+
+    def close(self) -> None:
+        with self._cv:
+            self._closed = True
+            self._cv.notify()
+        self._thread.join(5.0)
+
+    def report(self) -> str | None:
+        s = self.samples_ms
+        if not s:
+            return None
+        return (f"live: frame-to-screen latency p50 {np.percentile(s, 50):.1f} ms, p99 {np.percentile(s, 99):.1f} ms, "
+                f"max {max(s):.1f} ms over {len(s)} frame(s) sent")
+
+
+def status_markdown(st: ServiceStatus, latency: tuple[float, float] | None, not_drawn: int) -> str:
+    """The Live tab's status: source and phase, state and Table 1 row, rates, skips, latency, recording."""
+    live = st.live
+    lines = [f"**Live: {st.phase}** · `{st.uri}`"]
+    if live is not None and live.frame >= 0:
+        row = "" if live.row is None else f" · Table 1 row **{live.row}**"
+        fps = "" if live.fps != live.fps else f" · {live.fps:.1f} fps"
+        lines.append(f"State **{live.state}**{row} · frame {live.frame}{fps}")
+        lines.append(f"Skipped **{live.skipped}** frame(s) while the tracker was busy (it always takes the newest) · "
+                     f"source dropped {live.source_dropped} · not drawn {not_drawn}")
+    if latency is not None:
+        lines.append(f"Frame-to-screen latency **{latency[0]:.0f} ms** (max {latency[1]:.0f} ms, last "
+                     f"{LATENCY_WINDOW_S:g} s): camera frame received → tracked → image sent to this browser")
+    rec = st.recording
+    if rec is not None:
+        lines.append(f"● Recording **{rec.written} frame(s), {rec.seconds:.1f} s** → `{rec.path}`"
+                     + (f" ({rec.dropped} dropped: the disk fell behind)" if rec.dropped else ""))
+    elif st.saved is not None:
+        lines.append(f"Saved {st.saved.line()} — annotate it in the other tabs (*Open the recorded session*)")
+    if st.error:
+        lines.append(f"⚠ {st.error}")
+    return "  \n".join(lines)
+
+
+class LivePanel(Panel):
+    """One tab's Live panel; see the module docstring."""
+
+    def __init__(self, view: ClientView) -> None:
+        super().__init__(view)
+        self.display = _DISPLAYS[view.ctx.server]
+        self.service = self.display.service
+        gui = view.client.gui
+        self.status = gui.add_markdown("**Live:** starting…")
+        self.show_live = gui.add_checkbox("Show the live stream", initial_value=True,
+                                          hint="Off: the canvas shows the Annotate tab's frames again")
+        self._latency: collections.deque[tuple[float, float]] = collections.deque()
+        self._geometry: tuple[render.View, render.Letterbox] | None = None
+        self._send_lock = threading.Lock()
+        self.start = self.stop = self.record = self.stop_record = self.open_saved = self.name = None
+        if view.is_viewer:
+            gui.add_markdown("*View only: you are watching the live demo.*")
+        else:
+            gui.add_markdown("Drag a box on the **colour** image to start tracking it; drag again to restart.")
+            self.start = gui.add_button("Start stream", hint="Start the source again (a replay from its start)")
+            self.stop = gui.add_button("Stop stream", color="red")
+            self.name = gui.add_text("Recording name", initial_value="", hint="Empty: live-DATE-TIME")
+            self.record = gui.add_button("Record", color="red", hint="Record into a new session (Princeton layout)")
+            self.stop_record = gui.add_button("Stop recording")
+            self.open_saved = gui.add_button("Open the recorded session", disabled=True,
+                                             hint="Open the last recording in this tab's Annotate/Review tabs")
+            self.start.on_click(for_editors(view, "Start failed")(lambda _ev: self.service.start()))
+            self.stop.on_click(for_editors(view, "Stop failed")(lambda _ev: self.service.stop()))
+            self.record.on_click(for_editors(view, "Record failed")(lambda _ev: self._record()))
+            self.stop_record.on_click(for_editors(view, "Stop recording failed")(lambda _ev: self._stop_record()))
+            self.open_saved.on_click(for_editors(view, "Open failed")(lambda _ev: self._open_saved()))
+
+        @self.show_live.on_update
+        def _(_ev) -> None:
+            self._take_or_release()
+
+        @view.client.scene.on_rect_select()
+        @for_editors(view, "Box not used")
+        def _(ev) -> None:
+            self._on_rect(ev.screen_min, ev.screen_max)
+
+        self._take_or_release()
+        self.display.add(self)
+
+    # -- canvas ---------------------------------------------------------------------------------------
+    @property
+    def showing(self) -> bool:
+        return bool(self.show_live.value)
+
+    def _take_or_release(self) -> None:
+        if self.showing:
+            self.view.canvas_owner = TAB
+        elif self.view.canvas_owner == TAB:
+            self.view.release_canvas()
+
+    def show(self, lf: LiveFrame, depth_vis: np.ndarray) -> float | None:
+        """Draw ``lf`` and send it to this tab; the frame-to-screen latency, ms (None: not shown here)."""
+        if not self.showing:
+            return None
+        f = lf.frame
+        h, w = f.colour_bgr.shape[:2]
+        view = render.View.full(w, h)
+        cw, ch = self.view.canvas_wh
+        box = render.Letterbox.fit(2 * w, h, cw, ch)
+        out_scale = min(1.0, cw / box.padded_w) if cw > 0 else 1.0  # no more pixels than the canvas shows
+        label = lf.state if lf.row is None else f"{lf.state} · row {lf.row}"
+        boxes = [] if lf.box is None else [render.BoxDraw(lf.box, COLOUR_LIVE, label, thickness=3)]
+        image = render.compose(f.colour_bgr, depth_vis, view, boxes, box, out_scale)
+        banner = lf.state.upper() if lf.row is None else f"{lf.state.upper()} (row {lf.row})"
+        render.draw_banner(image, banner, int(box.pad_x * out_scale) + 8, int(box.pad_y * out_scale) + 8,
+                           _BANNER.get(lf.state, (200, 200, 200)))
+        try:
+            with self._send_lock:
+                self.view.client.scene.set_background_image(image, format="jpeg", jpeg_quality=80)
+        except Exception:  # noqa: BLE001 - the tab has gone; it is removed on disconnect
+            return None
+        sent = time.perf_counter()
+        self._geometry = (view, box)
+        ms = (sent - f.received_s) * 1e3
+        self._latency.append((sent, ms))
+        while self._latency and self._latency[0][0] < sent - LATENCY_WINDOW_S:
+            self._latency.popleft()
+        return ms
+
+    def _on_rect(self, uv_min: Any, uv_max: Any) -> None:
+        if not self.showing or self._geometry is None:
+            return  # the canvas is the Annotate tab's
+        view, box = self._geometry
+        got = render.canvas_rect_to_box(tuple(uv_min), tuple(uv_max), view, box)
+        if got is None:
+            return
+        self.service.init_box(got)
+        self.view.notify("Tracking", f"from the box drawn at ({got.x:.0f}, {got.y:.0f}) {got.w:.0f}×{got.h:.0f}",
+                         colour="green", seconds=2.0)
+
+    # -- status and recording -------------------------------------------------------------------------
+    def show_status(self, st: ServiceStatus, not_drawn: int) -> None:
+        lat = [ms for _, ms in self._latency]
+        latency = (float(np.median(lat)), max(lat)) if lat else None
+        text = status_markdown(st, latency, not_drawn)
+        try:
+            if self.status.content != text:
+                self.status.content = text
+            if self.record is not None and self.stop_record is not None and self.open_saved is not None:
+                recording = st.recording is not None
+                self.record.disabled = recording or st.phase != "streaming"
+                self.stop_record.disabled = not recording
+                self.open_saved.disabled = st.saved is None
+        except Exception:  # noqa: BLE001 - the tab has gone
+            pass
+
+    def _record(self) -> None:
+        out = self.service.start_recording(self.name.value if self.name is not None else None)
+        if self.name is not None:
+            self.name.value = ""
+        self.view.notify("Recording", f"into {out}", colour="red", seconds=3.0)
+
+    def _stop_record(self) -> None:
+        saved = self.service.stop_recording()
+        if saved is not None:
+            self.view.notify("Recording saved", saved.line(), colour="green", seconds=6.0)
+
+    def _open_saved(self) -> None:
+        saved = self.service.status().saved
+        if saved is None:
+            raise ValueError("nothing has been recorded yet")
+        self.view.ctx.open_session(saved.session)
+        self.show_live.value = False  # fires on_update: the canvas shows the session's frames
+
+    def close(self) -> None:
+        self.display.remove(self)
+
+
+def on_serve(ctx: AppContext, _server: Any, args: argparse.Namespace | None) -> None:
+    """With ``--live SOURCE``: start the stream and add the Live tab (first); without, nothing changes."""
+    uri = getattr(args, "live", None)
+    if uri is None:
+        return
+    from app.commands.record import open_source_arg
+    from app.running import load_params
+
+    tracker = getattr(args, "live_tracker", None) or "rgbd"
+    params = load_params(tracker, None, getattr(args, "live_preset", None) or "default")
+    service = LiveService(uri, open_source_arg, tracker, params, store=ctx.store,
+                          recordings=ctx.config.home / "recordings")
+    display = LiveDisplay(service)
+    said: list[str | None] = [None]
+
+    def changed() -> None:
+        display.poke()
+        error = service.status().error
+        if error is not None and error != said[0]:  # the operator's console hears it too, once
+            print(f"ctrack serve: live: {error}", file=sys.stderr, flush=True)
+        said[0] = error
+
+    service.on_frame, service.on_change = display.offer, changed
+    _DISPLAYS[ctx] = display
+    spec = PanelSpec("live", TAB, -10, LivePanel, viewer_safe=True)
+    register_panel(spec)
+
+    def close() -> None:
+        service.close()
+        display.close()
+        if spec in PANELS:  # a later server in this process without --live has no Live tab
+            PANELS.remove(spec)
+        report = display.report()
+        if report is not None:
+            print(f"ctrack serve: {report}", file=sys.stderr, flush=True)
+
+    ctx.on_close(close)
+    print(f"ctrack serve: live: streaming {uri} through {tracker} (Live tab)", file=sys.stderr, flush=True)
+    service.start()

@@ -1,0 +1,151 @@
+"""Real-browser tests of ``ctrack serve --live replay:DIR`` (issue #18 section 2): draw a box on the live
+image and the state follows; record a few frames into a new session, found in the store with that many
+frames; a watch-only viewer sees the stream but cannot draw or record."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.e2e.conftest import REPO, start_server
+from tests.e2e.ui import wait_for
+
+pytestmark = pytest.mark.browser
+
+TOKEN = "live-presenter-1234"
+VIEWER = "live-viewer-5678"
+FRAMES = 160
+FPS = 4  # 40 s of stream: it outlasts the page's start; Start stream plays it again if not
+NOTES = Path("/work/notes")
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("live-e2e") / "note"
+    subprocess.run([sys.executable, "-m", "app.cli", "synth", "note", "--out", str(out), "--seed", "1",
+                    "--frames", str(FRAMES)], cwd=REPO, check=True, capture_output=True, timeout=600)
+    return out
+
+
+def _open(browser, url: str, context=None):
+    context = context or browser.new_context(viewport={"width": 1400, "height": 800})
+    page = context.new_page()
+    page.goto(url)
+    page.get_by_text("Connected").first.wait_for(timeout=90_000)
+    page.get_by_role("tab", name="Live").wait_for(timeout=90_000)
+    return page
+
+
+def _close_toasts(page) -> None:
+    for btn in page.locator(".mantine-Notification-closeButton").all():
+        try:
+            btn.click(timeout=1000)
+        except Exception:  # noqa: BLE001 - the toast may have closed by itself
+            pass
+
+
+def _status(page) -> str:
+    loc = page.locator("p", has_text=re.compile(r"Live: ")).first
+    return loc.inner_text() if loc.count() else ""
+
+
+def _streaming(page) -> bool:
+    text = _status(page)
+    if "Live: ended" in text:  # a loaded machine took long to get here: play the replay again
+        page.get_by_role("button", name="Start stream", exact=True).click()
+    return "Live: streaming" in text and "frame " in text
+
+
+def _drag(page, x0: float, y0: float, x1: float, y1: float, frame_w: int = 640, frame_h: int = 480) -> None:
+    """A drag between two colour-image pixels of the side-by-side composite fitted into the canvas."""
+    _close_toasts(page)
+    bb = page.locator('canvas[data-engine^="three.js"]').bounding_box()
+    s = min(bb["width"] / (2 * frame_w), bb["height"] / frame_h)
+    ox, oy = bb["x"] + (bb["width"] - 2 * frame_w * s) / 2, bb["y"] + (bb["height"] - frame_h * s) / 2
+    page.mouse.move(ox + x0 * s, oy + y0 * s)
+    page.mouse.down()
+    page.mouse.move(ox + x1 * s, oy + y1 * s, steps=10)
+    page.mouse.up()
+
+
+def _shot(page, artifacts: Path, name: str) -> None:
+    path = artifacts / f"e2e-live-{name}.png"
+    page.screenshot(path=str(path))
+    if NOTES.is_dir():  # the screenshots the issue's note refers to
+        shutil.copy(path, NOTES / f"live-{name}.png")
+
+
+def test_draw_a_box_and_record_a_new_session(browser, scene, tmp_path, artifacts):
+    from sessions.readers import open_sequence
+    from sessions.store import Store
+
+    home = tmp_path / "home"
+    srv = start_server(home, "--sequence", str(scene), "--live", f"replay:{scene}@{FPS}")
+    try:
+        page = _open(browser, srv.url)
+        wait_for(lambda: _streaming(page), "the stream in the Live tab", 120)
+        assert "State waiting for a box" in _status(page)
+        _shot(page, artifacts, "waiting")
+        # The target's box on the frame now showing (the scene moves slowly at 4 fps).
+        frame = int(re.search(r"frame (\d+)", _status(page)).group(1))
+        box = open_sequence(scene).ground_truth[frame].box_xywh
+        _drag(page, box.x, box.y, box.x + box.w, box.y + box.h)
+        wait_for(lambda: re.search(r"State (tracking|lost|recovering)", _status(page)), "the tracker's state", 60)
+        assert "Frame-to-screen latency" in _status(page) and "Skipped" in _status(page)
+        _shot(page, artifacts, "tracking")
+
+        page.get_by_role("button", name="Record", exact=True).click()
+        wait_for(lambda: (m := re.search(r"Recording (\d+) frame", _status(page))) and int(m.group(1)) >= 3,
+                 "3 recorded frames", 60)
+        _shot(page, artifacts, "recording")
+        page.get_by_role("button", name="Stop recording", exact=True).click()
+        saved = wait_for(lambda: re.search(r"Saved session '([^']+)': (\d+) frame\(s\) in (\S+)", _status(page)),
+                         "the saved session", 60)
+        name, n, path = saved.group(1), int(saved.group(2)), Path(saved.group(3))
+        assert n >= 3 and path.parent == home.resolve() / "recordings"
+        _shot(page, artifacts, "saved")
+        with Store(home) as store:
+            info = store.get_session(name)
+            assert info.frame_count == n and Path(info.sequence_path) == path
+        assert len(open_sequence(path)) == n
+        # Open it here: the canvas goes back to the tab's frames, now the new session's.
+        page.get_by_role("button", name="Open the recorded session", exact=True).click()
+        page.get_by_role("tab", name="Annotate").click()
+        page.get_by_text(re.compile(rf"{re.escape(name)}.*frame \d+ / {n - 1}")).first.wait_for(timeout=60_000)
+        page.get_by_role("tab", name="Live").click()
+        page.get_by_role("button", name="Stop stream", exact=True).click()
+        wait_for(lambda: "Live: stopped" in _status(page), "the stopped stream", 60)
+        page.close()
+    finally:
+        srv.stop()
+    assert any("frame-to-screen latency p50" in line for line in srv.errors), srv.errors[-10:]
+
+
+def test_a_viewer_watches_but_cannot_draw_or_record(browser, scene, tmp_path, artifacts):
+    srv = start_server(tmp_path / "home", "--sequence", str(scene), "--live", f"replay:{scene}@{FPS}",
+                       "--token", TOKEN, "--viewer-token", VIEWER)
+    try:
+        base = srv.url.split("?")[0]
+        ctx = browser.new_context(viewport={"width": 1400, "height": 800})  # its own cookies, as another machine's
+        viewer = _open(browser, base + f"?token={VIEWER}", ctx)
+        wait_for(lambda: "Live: streaming" in _status(viewer) and "frame " in _status(viewer), "the stream", 120)
+        assert "View only" in viewer.inner_text("body")
+        for button in ("Record", "Stop recording", "Start stream", "Stop stream"):
+            assert viewer.get_by_role("button", name=button, exact=True).count() == 0
+        _close_toasts(viewer)
+        _drag(viewer, 200, 150, 320, 300)
+        viewer.get_by_text("View only").last.wait_for(timeout=30_000)  # the refusal, as a toast
+        assert "State waiting for a box" in _status(viewer)
+        _shot(viewer, artifacts, "viewer")
+        # The frames keep coming to the viewer (the frame number moves on).
+        first = int(re.search(r"frame (\d+)", _status(viewer)).group(1))
+        wait_for(lambda: (m := re.search(r"frame (\d+)", _status(viewer))) and int(m.group(1)) > first
+                 or "Live: ended" in _status(viewer), "a later frame", 60)
+        ctx.close()
+    finally:
+        srv.stop()
