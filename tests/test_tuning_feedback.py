@@ -217,3 +217,11 @@ def test_a_measure_declared_in_tracker_feedback_shows_up_in_the_view(monkeypatch
     assert [p.title for p in plots] == ["d_CD", "d_D", "s_hist", "z_ratio"]
     assert plots[-1].unit == "×" and plots[-1].thresholds == (("recover_depth_tol", P.recover_depth_tol),)
     assert s.measures["depth_ratio"].shape == (2,)
+
+
+def test_frame_marker_is_a_bar_at_the_frame_wide_enough_to_see_on_a_long_sequence():
+    m = fv.frame_marker(4, 10, 7.5)
+    assert np.flatnonzero(m).tolist() == [4, 5] and m[4] == 7.5 and np.isfinite(m).all()
+    assert np.flatnonzero(fv.frame_marker(9, 10, 1.0)).tolist() == [8, 9]  # the last frame: moved left
+    assert np.flatnonzero(fv.frame_marker(1000, 3000, 1.0)).tolist() == list(range(1000, 1021))
+    assert not fv.frame_marker(-1, 10, 1.0).any() and not fv.frame_marker(0, 1, 1.0).any()

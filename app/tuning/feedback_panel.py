@@ -27,7 +27,7 @@ from tracker.feedback import Cell, FeedbackParams
 
 PLOT_COLOURS = ("#1f5fbf", "#7a3fbf", "#bf6a1f")  # one per measure, in MEASURES order
 THRESHOLD_COLOURS = ("#20a040", "#d02020")  # the lower boundary green, the upper red
-MARKER_COLOUR = "rgba(0, 80, 255, 0.45)"  # the frame shown: the band cursor's blue
+MARKER_COLOUR = "rgba(0, 80, 255, 0.6)"  # the frame shown: the band cursor's blue
 GAMMA = "γ"  # the paper's symbol of CT's sampling radius: its parameters get one fold
 
 def _inset(html: str) -> str:

@@ -414,15 +414,21 @@ def plot_arrays(spec: PlotSpec) -> tuple[np.ndarray, ...]:
     return (x, spec.values.astype(np.float64)) + tuple(np.full(n, float(v)) for _, v in spec.thresholds)
 
 
+MARKER_FRAMES = 150
+"""The plots' frame marker is at least 1/``MARKER_FRAMES`` of the sequence wide (about 2 px on the
+side panel's plots), so it stays visible on a long sequence."""
+
+
 def frame_marker(frame: int, n: int, top: float) -> np.ndarray:
-    """The plots' marker series at ``frame``: ``top`` on ``frame`` and its right neighbour (its left
-    one on the last frame), 0 elsewhere, so the area filled under it is a bar about one frame wide
-    from 0 to ``top``. Not NaN elsewhere: uPlot breaks lines only at null, which a binary float
+    """The plots' marker series at ``frame``: ``top`` on ``frame`` and the next ``max(1, n //
+    MARKER_FRAMES)`` frames (moved left at the end), 0 elsewhere, so the area filled under it is a
+    bar from 0 to ``top``. Not NaN elsewhere: uPlot breaks lines only at null, which a binary float
     array cannot hold, and fills a NaN-broken series across the whole plot."""
     out = np.zeros(n)
     if n >= 2 and 0 <= frame < n:
-        k = min(frame, n - 2)
-        out[k:k + 2] = top
+        span = max(1, n // MARKER_FRAMES)
+        k = min(frame, n - 1 - span)
+        out[k:k + span + 1] = top
     return out
 
 
