@@ -161,3 +161,27 @@ def _display(srv):
     from app.web.live_panel import _DISPLAYS
 
     return _DISPLAYS[srv.ctx]
+
+
+def test_a_device_unplugged_while_recording_says_so_and_keeps_the_recording(scene: Path, store: Store) -> None:
+    from sessions.sources.base import unplugged
+    from sessions.sources.replay import ReplaySource
+
+    class Unplugged(ReplaySource):
+        """A camera that stops delivering after 25 frames (what an adapter reports for a pulled cable)."""
+
+        def read(self, timeout_s: float = 5.0):
+            if self._delivered >= 25:
+                raise unplugged("freenect", timeout_s, self._delivered)
+            return super().read(timeout_s)
+
+    live = LiveService("freenect:0", lambda _uri: Unplugged(open_sequence(scene), 15, "freenect:0"), "ct-kalman",
+                       load_params("ct-kalman"), store=store, recordings=store.home / "recordings")
+    live.start()
+    wait_for(lambda: live.status().phase == "streaming", "the stream", 60)
+    live.start_recording("pulled")
+    wait_for(lambda: not live.running, "the device's end", 60)
+    st = live.status()
+    assert st.phase == "failed" and st.error is not None and "unplugged" in st.error and "\n" not in st.error
+    assert st.saved is not None and st.saved.session == "pulled"
+    assert store.get_session("pulled").frame_count == st.saved.frames == len(open_sequence(st.saved.path)) > 0

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from app.live.run import WAITING
 from app.live.service import LiveFrame, LiveService, ServiceStatus
 from app.tuning.access import for_editors
 from app.web import render
@@ -58,7 +59,9 @@ class LiveDisplay:
         self.panels: list[LivePanel] = []
         self.not_drawn = 0
         """Frames the display replaced with a newer one before drawing them (the tracker saw them)."""
-        self.samples_ms: list[float] = []  # every frame-to-screen latency of this server, for its exit line
+        # Every frame-to-screen latency of this server, for its exit line: tracked frames, and frames shown
+        # before a box was drawn (no tracker step in them).
+        self.samples_ms: dict[bool, list[float]] = {True: [], False: []}
         self._cv = threading.Condition()
         self._latest: LiveFrame | None = None
         self._poked = False
@@ -103,7 +106,7 @@ class LiveDisplay:
                 for p in panels:
                     ms = p.show(lf, depth_vis)
                     if ms is not None:
-                        self.samples_ms.append(ms)
+                        self.samples_ms[lf.box is not None or lf.state != WAITING].append(ms)
             now = time.perf_counter()
             if poked or now - last_status >= STATUS_PERIOD_S:
                 status = self.service.status()
@@ -118,11 +121,13 @@ class LiveDisplay:
         self._thread.join(5.0)
 
     def report(self) -> str | None:
-        s = self.samples_ms
-        if not s:
-            return None
-        return (f"live: frame-to-screen latency p50 {np.percentile(s, 50):.1f} ms, p99 {np.percentile(s, 99):.1f} ms, "
-                f"max {max(s):.1f} ms over {len(s)} frame(s) sent")
+        parts = []
+        for tracked, what in ((True, "tracked"), (False, "untracked (before a box was drawn)")):
+            s = self.samples_ms[tracked]
+            if s:
+                parts.append(f"{what}: p50 {np.percentile(s, 50):.1f} ms, p99 {np.percentile(s, 99):.1f} ms, "
+                             f"max {max(s):.1f} ms over {len(s)} frame(s) sent")
+        return "live: frame-to-screen latency, " + "; ".join(parts) if parts else None
 
 
 def status_markdown(st: ServiceStatus, latency: tuple[float, float] | None, not_drawn: int) -> str:
@@ -136,8 +141,11 @@ def status_markdown(st: ServiceStatus, latency: tuple[float, float] | None, not_
         lines.append(f"Skipped **{live.skipped}** frame(s) while the tracker was busy (it always takes the newest) · "
                      f"source dropped {live.source_dropped} · not drawn {not_drawn}")
     if latency is not None:
+        tracker = ("" if live is None or live.latency_ms != live.latency_ms
+                   else f"; {live.latency_ms:.0f} ms of it to the tracker's result")
         lines.append(f"Frame-to-screen latency **{latency[0]:.0f} ms** (max {latency[1]:.0f} ms, last "
-                     f"{LATENCY_WINDOW_S:g} s): camera frame received → tracked → image sent to this browser")
+                     f"{LATENCY_WINDOW_S:g} s): camera frame received → tracked → image sent to this browser"
+                     f"{tracker}")
     rec = st.recording
     if rec is not None:
         lines.append(f"● Recording **{rec.written} frame(s), {rec.seconds:.1f} s** → `{rec.path}`"

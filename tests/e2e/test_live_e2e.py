@@ -123,7 +123,7 @@ def test_draw_a_box_and_record_a_new_session(browser, scene, tmp_path, artifacts
         page.close()
     finally:
         srv.stop()
-    assert any("frame-to-screen latency p50" in line for line in srv.errors), srv.errors[-10:]
+    assert any("frame-to-screen latency, tracked: p50" in line for line in srv.errors), srv.errors[-10:]
 
 
 def test_a_viewer_watches_but_cannot_draw_or_record(browser, scene, tmp_path, artifacts):
