@@ -262,3 +262,36 @@ def test_compose_puts_the_band_where_the_mapping_says(out_scale):
     assert out[int(v * out.shape[0]), int(u * out.shape[1])].tolist() != [255, 0, 0]
     with pytest.raises(ValueError, match="band"):
         compose(colour, dvis, view, [], box, out_scale, band[:, :100])
+
+
+def test_wheel_zoom_keeps_the_frame_point_under_the_cursor_and_pan_moves_the_region():
+    # Issue #19 zoom/pan: the region a tab shows after the wheel (app.web.pointer.FreeZoom).
+    from app.web import pointer
+    from app.web.render import Letterbox, View, canvas_to_frame
+
+    full = View.full(640, 480)
+    z = pointer.FreeZoom.of(full)
+    assert z.whole and z.view() == full
+
+    def under(view: View, u: float, v: float) -> tuple[float, float]:
+        w, h = view.composite_size
+        x, y, half = canvas_to_frame(u, v, view, Letterbox.fit(w, h, 1400.0, 700.0))
+        assert half == 0
+        return x, y
+
+    u, v = 0.2, 0.55
+    x, y = under(full, u, v)
+    zoomed = z.zoom_about(x, y, pointer.wheel_factor(-300))  # three notches in
+    assert zoomed.w == pytest.approx(640 / 1.2**3) and not zoomed.whole
+    assert under(zoomed.view(), u, v) == pytest.approx((x, y), abs=1.0)  # the point stayed put
+    assert zoomed.h == pytest.approx(zoomed.w * 480 / 640)
+    back = zoomed.zoom_about(x, y, pointer.wheel_factor(300))
+    assert back.whole
+    assert z.zoom_about(x, y, 1000.0).w == pointer.MIN_REGION_PX  # never below the smallest region
+    panned = zoomed.pan(10.0, -4.0)
+    assert (panned.x0, panned.y0) == pytest.approx((zoomed.x0 - 10.0, zoomed.y0 + 4.0))
+    edge = zoomed.pan(1e4, 1e4)
+    assert (edge.x0, edge.y0) == (0.0, 0.0)  # clamped inside the frame
+    far = zoomed.pan(-1e4, -1e4)
+    assert far.x0 + far.w == pytest.approx(640) and far.y0 + far.h == pytest.approx(480)
+    assert 'onerror="' in pointer.plugin_html() and pointer.CHANNEL_LABEL in pointer.plugin_html()

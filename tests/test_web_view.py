@@ -569,3 +569,38 @@ def test_propagation_shows_frames_done_and_cancel_keeps_the_proposals_so_far(pan
     assert f"**4 / {N - 1}** frames (frame 4)" in seen[-1][3]
     assert [p.index for p in panel.result.proposals] == [1, 2, 3, 4] and panel.result.cancelled
     assert "4** proposals" in panel.info.content and not panel.run.disabled and not panel.stop.visible
+
+
+def test_wheel_zoom_at_the_pointer_pan_and_whole_frame_in_a_tab(panels) -> None:
+    # Issue #19 zoom/pan, server side: the page script's messages (app.web.pointer) zoom the tab's
+    # view about the frame point under the pointer, pan it, and R / the button bring the frame back.
+    view, player, _ = panels
+    view.set_canvas(1400.0, 700.0)
+    view.goto(2)
+    _wait(lambda: view.view is not None, "the first image")
+
+    def under(u: float, v: float) -> tuple[float, float]:
+        x, y, half = render.canvas_to_frame(u, v, view.view, view.letterbox)
+        assert half in (0, 1)
+        return x, y
+
+    u, v = 0.3, 0.45
+    x, y = under(u, v)
+    player.pointer.handle("wheel 0.3 0.45 -200 1")  # as the page script sends it: two notches in
+    assert view.free_view is not None and view.view == view.free_view
+    assert view.view.region[2] == pytest.approx(W / 1.2**2, abs=1)
+    assert under(u, v) == pytest.approx((x, y), abs=1.0)
+    assert "Zoom: x " in player.status.content and not player.reset_view.disabled
+    before = view.view.region
+    player.pointer.handle("pan -0.05 0.0 2")  # dragged left: the frame follows, the region moves right
+    assert view.view.region[0] > before[0] and view.view.region[1] == before[1]
+    player.zoom.value = True  # M takes over from the wheel's region...
+    assert view.free_view is None and view.zoom
+    player.wheel(u, v, -100)  # ...and the wheel from M's
+    assert view.free_view is not None and not player.zoom.value and not view.zoom
+    player.whole_frame()
+    assert view.free_view is None and view.view == render.View.full(W, H) and player.reset_view.disabled
+    player.pan(0.1, 0.1)  # nothing to pan on the whole frame
+    assert view.free_view is None
+    with pytest.raises(ValueError, match="unknown kind"):
+        player.pointer.handle("spin 1 2 3")

@@ -470,6 +470,7 @@ class ClientView:
         self.is_viewer = ctx.client_is_viewer(client)  # watch-only: fixed at the handshake
         self.index = 0
         self.zoom = False
+        self.free_view: render.View | None = None  # wheel zoom / drag pan (app.web.pointer); over M zoom
         self.enhanced = False
         self.panels: list[Panel] = []
         self.overlays: list[OverlayLayer] = [GTLayer()]
@@ -597,6 +598,9 @@ class ClientView:
         return out
 
     def current_view(self, width: int, height: int) -> render.View:
+        fv = self.free_view
+        if fv is not None and (fv.frame_w, fv.frame_h) == (width, height):
+            return fv
         if self.zoom:
             box = self.zoom_target()
             if box is not None:

@@ -8,6 +8,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from app.web import pointer, render
 from app.web.context import ClientView, Panel
 from sessions.store.types import Origin
 from tracker.types import BoxXYWH
@@ -33,13 +34,19 @@ class PlayerPanel(Panel):
         # Holds its line from the start (it appearing with the first edit shifted the player down).
         self.saved = gui.add_markdown(NO_EDITS)
         gui.add_markdown("*Keys: ← → step (Shift: 10), Space play, A absent, Ctrl+Z undo — **Ctrl+K** lists every "
-                         "command with its key.*")
+                         "command with its key. Wheel: zoom at the pointer; right-drag: pan; R: whole frame.*")
         self.buttons = gui.add_button_group("Step", ("First", "−10", "◀", "▶", "+10", "Last"))
         self.play = gui.add_button(PLAY, icon=None)
         n = max(view.ctx.n_frames, 1)
         self.slider = gui.add_slider("Frame", min=0, max=n - 1, step=1, initial_value=0)
         self.zoom = gui.add_checkbox("Zoom on box (M)", initial_value=False)
         self.enhanced = gui.add_checkbox("Enhanced depth (E)", initial_value=False)
+        self.reset_view = gui.add_button("Whole frame (R)", disabled=True,
+                                         hint="Undo the wheel zoom and the pan (and the M zoom).")
+        self._free: pointer.FreeZoom | None = None  # this tab's wheel-zoomed region, if any
+        self._pointer_lock = threading.Lock()
+        self.pointer = pointer.PointerChannel(gui, on_wheel=self.wheel, on_pan=self.pan,
+                                              on_error=lambda err: view.notify_error("Zoom", err))
         steps = {"First": -10**9, "−10": -10, "◀": -1, "▶": 1, "+10": 10, "Last": 10**9}
 
         @self.buttons.on_click
@@ -63,9 +70,17 @@ class PlayerPanel(Panel):
             if int(self.slider.value) != view.index:
                 view.goto(int(self.slider.value), t0=time.perf_counter())
 
+        @self.reset_view.on_click
+        @view.guarded("Cannot reset the view")
+        def _(_) -> None:
+            self.whole_frame()
+
         @self.zoom.on_update
         def _(_) -> None:
+            if self.zoom.value:
+                self._set_free(None, redraw=False)  # M zooms on the box instead of the wheel's region
             view.zoom = bool(self.zoom.value)
+            self.reset_view.disabled = view.free_view is None and not view.zoom
             view.request_redraw()
             self.on_frame()  # the status line names the region shown
 
@@ -90,10 +105,60 @@ class PlayerPanel(Panel):
             ("Play / pause", "space", None, self.toggle_play),
             ("Zoom on box", "M", None, lambda: setattr(self.zoom, "value", not self.zoom.value)),
             ("Enhanced depth", "E", None, lambda: setattr(self.enhanced, "value", not self.enhanced.value)),
+            ("Whole frame (reset zoom and pan)", "R", None, self.whole_frame),
         ]
         for label, key, mod, fn in table:
             cmd = gui.add_command(label, hotkey=key, modifier=mod)
             cmd.on_trigger(v.guarded(label)(lambda _ev, fn=fn: fn()))
+
+    # -- wheel zoom and pan (app.web.pointer) ---------------------------------------------------------
+    def wheel(self, u: float, v: float, delta_y: float) -> None:
+        """The wheel over canvas point (u, v): zoom in or out about the frame point under it."""
+        with self._pointer_lock:
+            cur, box = self.view.view, self.view.letterbox
+            if cur is None or box is None:
+                return
+            x, y, half = render.canvas_to_frame(u, v, cur, box)
+            if half < 0:  # off the halves (the band, the padding): nothing to zoom on
+                return
+            self._set_free(self._region(cur).zoom_about(x, y, pointer.wheel_factor(delta_y)))
+
+    def pan(self, du: float, dv: float) -> None:
+        """A drag by (du, dv) of the canvas: the frame follows the pointer."""
+        with self._pointer_lock:
+            cur, box = self.view.view, self.view.letterbox
+            if cur is None or box is None:
+                return
+            region = self._region(cur)
+            if region.whole:
+                return  # the whole frame is shown: nothing to pan to
+            self._set_free(region.pan(du * box.padded_w / cur.scale, dv * box.padded_h / cur.scale))
+
+    def whole_frame(self) -> None:
+        with self._pointer_lock:
+            self._set_free(None)
+            if self.zoom.value:
+                self.zoom.value = False
+
+    def _region(self, cur: render.View) -> pointer.FreeZoom:
+        """The region to zoom or pan from: the wheel's own, else what is shown (the M zoom's crop)."""
+        free = self._free
+        same_frames = free is not None and (free.frame_w, free.frame_h) == (cur.frame_w, cur.frame_h)
+        if free is not None and same_frames and self.view.free_view is not None:
+            return free
+        return pointer.FreeZoom.of(cur)
+
+    def _set_free(self, region: pointer.FreeZoom | None, *, redraw: bool = True) -> None:
+        v = self.view
+        self._free = None if region is None or region.whole else region
+        v.free_view = self._free.view() if self._free is not None else None
+        if v.free_view is not None and self.zoom.value:
+            self.zoom.value = False  # the wheel's region replaces the M zoom (its callback keeps free_view)
+            v.zoom = False
+        self.reset_view.disabled = v.free_view is None and not v.zoom
+        if redraw:
+            v.request_redraw()
+            self.on_frame()  # the status line names the region shown
 
     def toggle_play(self) -> None:
         # Space on a focused Play button is both a click and the hotkey: one toggle, not two.
@@ -164,7 +229,7 @@ class PlayerPanel(Panel):
         """Which part of the frame the zoom view shows (frame pixels), so a magnified view is not
         mistaken for the whole frame."""
         v = self.view
-        if not v.zoom or v.view is None:
+        if v.view is None or not (v.zoom or v.free_view is not None):
             return ""
         zv = v.current_view(v.view.frame_w, v.view.frame_h)
         rx, ry, rw, rh = zv.region
@@ -188,6 +253,7 @@ class PlayerPanel(Panel):
         self.slider.value = 0
         self.slider.max = n - 1
         self.enhanced.disabled = self.view.ctx.frames is None or self.view.ctx.frames.enhance is None
+        self._set_free(None, redraw=False)  # a region of the last session's frames
         self.on_frame()
 
     def close(self) -> None:
