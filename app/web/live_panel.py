@@ -38,6 +38,7 @@ from app.live.service import LiveFrame, LiveService, ServiceStatus
 from app.tuning.access import for_editors
 from app.web import render
 from app.web.context import PANELS, AppContext, ClientView, Panel, PanelSpec, register_panel
+from tracker.feedback import ROWS_BY_ID
 
 TAB = "Live"
 #: Box colour of the live tracker (BGR, as render.BoxDraw takes; orange), and its banner colours (RGB).
@@ -101,7 +102,7 @@ class LiveDisplay:
                 lf, self._latest = self._latest, None
                 poked, self._poked = self._poked, False
                 panels = self.panels
-            if lf is not None:
+            if lf is not None and any(p.showing for p in panels):
                 depth_vis = render.colourise_depth(lf.frame.depth_m, lf.frame.colour_bgr.shape[:2])
                 for p in panels:
                     ms = p.show(lf, depth_vis)
@@ -138,6 +139,9 @@ def status_markdown(st: ServiceStatus, latency: tuple[float, float] | None, not_
         row = "" if live.row is None else f" · Table 1 row **{live.row}**"
         fps = "" if live.fps != live.fps else f" · {live.fps:.1f} fps"
         lines.append(f"State **{live.state}**{row} · frame {live.frame}{fps}")
+        table_row = ROWS_BY_ID.get(live.row) if live.row is not None else None
+        if table_row is not None:  # what the row measured and did, as Table 1 prints it
+            lines.append(f"Row {live.row}: {table_row.text}")
         lines.append(f"Skipped **{live.skipped}** frame(s) while the tracker was busy (it always takes the newest) · "
                      f"source dropped {live.source_dropped} · not drawn {not_drawn}")
     if latency is not None:
@@ -327,5 +331,5 @@ def on_serve(ctx: AppContext, _server: Any, args: argparse.Namespace | None) -> 
             print(f"ctrack serve: {report}", file=sys.stderr, flush=True)
 
     ctx.on_close(close)
-    print(f"ctrack serve: live: streaming {uri} through {tracker} (Live tab)", file=sys.stderr, flush=True)
+    print(f"ctrack serve: live: starting {uri} through {tracker} (Live tab)", file=sys.stderr, flush=True)
     service.start()

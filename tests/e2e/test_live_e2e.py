@@ -89,6 +89,13 @@ def test_draw_a_box_and_record_a_new_session(browser, scene, tmp_path, artifacts
     try:
         page = _open(browser, srv.url)
         wait_for(lambda: _streaming(page), "the stream in the Live tab", 120)
+        if int(re.search(r"frame (\d+)", _status(page)).group(1)) > FRAMES // 4:
+            # A loaded machine took long to get here: play the replay from its start, so that drawing and
+            # recording have most of it.
+            page.get_by_role("button", name="Stop stream", exact=True).click()
+            wait_for(lambda: "Live: stopped" in _status(page), "the stopped stream", 60)
+            page.get_by_role("button", name="Start stream", exact=True).click()
+            wait_for(lambda: _streaming(page), "the stream again", 120)
         assert "State waiting for a box" in _status(page)
         _shot(page, artifacts, "waiting")
         # The target's box on the frame now showing (the scene moves slowly at 4 fps).
