@@ -185,3 +185,25 @@ def test_a_device_unplugged_while_recording_says_so_and_keeps_the_recording(scen
     assert st.phase == "failed" and st.error is not None and "unplugged" in st.error and "\n" not in st.error
     assert st.saved is not None and st.saved.session == "pulled"
     assert store.get_session("pulled").frame_count == st.saved.frames == len(open_sequence(st.saved.path)) > 0
+
+
+def test_guide_messages_go_out_from_the_live_tab_stream_once_a_box_is_drawn(scene: Path, store: Store) -> None:
+    from app.live.guide import UdpGuideReceiver, open_guide
+
+    rx = UdpGuideReceiver("udp://127.0.0.1:0")
+    guide = open_guide(rx.url)
+    frames: list[LiveFrame] = []
+    live = LiveService(f"replay:{scene}@15", open_source_arg, "ct-kalman", load_params("ct-kalman"), store=store,
+                       recordings=store.home / "recordings", on_frame=frames.append, guides=[guide])
+    try:
+        live.start()
+        wait_for(lambda: live.status().phase == "streaming" and frames, "the stream", 60)
+        drawn_at = frames[-1].frame.frame_id
+        live.init_box(open_sequence(scene).ground_truth[drawn_at].box_xywh)
+        msg = rx.receive(timeout_s=60)
+    finally:
+        live.stop()
+        guide.close()
+        rx.close()
+    assert msg is not None and msg.frame > drawn_at and msg.state in ("tracking", "lost", "recovering")
+    assert rx.rejected == []

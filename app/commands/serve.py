@@ -48,6 +48,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "sessions): " + SOURCE_HELP)
     p.add_argument("--live-tracker", default=None, metavar="NAME", help="tracker of the Live tab (default rgbd)")
     p.add_argument("--live-preset", default=None, metavar="P", help="its parameter preset (default: default)")
+    p.add_argument("--live-guide", action="append", default=None, metavar="URL",
+                   help="stream each tracked frame's target to udp://HOST:PORT or ws://HOST:PORT, as ctrack live "
+                   "--guide does (repeatable)")
+    p.add_argument("--live-floor", type=Path, default=None, metavar="FLOOR.json",
+                   help="floor calibration (ctrack floor) for the guide messages' floor_m")
     from app.server import add_extension_arguments
 
     add_extension_arguments(p)
@@ -66,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
         if given:
             raise ValueError(f"{', '.join(given)} without --rerun: add --rerun to serve rerun's viewer")
     if args.live is None:
-        given = [flag for flag, v in (("--live-tracker", args.live_tracker), ("--live-preset", args.live_preset))
+        given = [flag for flag, v in (("--live-tracker", args.live_tracker), ("--live-preset", args.live_preset),
+                                      ("--live-guide", args.live_guide), ("--live-floor", args.live_floor))
                  if v is not None]
         if given:
             raise ValueError(f"{', '.join(given)} without --live: add --live SOURCE")

@@ -20,9 +20,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from app.live.guide import GuideSink
 from app.live.recorder import RecordingProgress
 from app.live.run import WAITING, LiveStatus, LiveTracker, row_of, state_of
 from sessions.errors import DatasetError
+from sessions.floor import FloorCalibration
 from sessions.sources import CapturedFrame, RecordingSummary, Source, SourceError
 from tracker.types import BoxXYWH, StepResult
 
@@ -94,12 +96,16 @@ class LiveService:
         recordings: folder the recordings go in (one sub-folder each).
         on_frame: gets every frame the loop takes, on the loop's thread.
         on_change: called (from any thread) when the phase, the recording or an error changes.
+        guides: sinks every tracked frame's guide message goes to (``ctrack live --guide``); the caller
+            opens and closes them, and they outlive each Start/Stop.
+        floor: floor calibration for the messages' ``floor_m``.
     """
 
     def __init__(self, uri: str, open_source: Callable[[str], Source], tracker_name: str, params: Any, *,
                  store: Store, recordings: Path, seed: int = 0,
                  on_frame: Callable[[LiveFrame], None] | None = None,
-                 on_change: Callable[[], None] | None = None) -> None:
+                 on_change: Callable[[], None] | None = None, guides: list[GuideSink] | None = None,
+                 floor: FloorCalibration | None = None) -> None:
         self.uri = uri
         self._open_source = open_source
         self.tracker_name = tracker_name
@@ -109,6 +115,8 @@ class LiveService:
         self.recordings = recordings
         self.on_frame = on_frame
         self.on_change = on_change
+        self.guides = list(guides or [])
+        self.floor = floor
         self._lock = threading.RLock()
         self._live: LiveTracker | None = None
         self._thread: threading.Thread | None = None
@@ -159,7 +167,8 @@ class LiveService:
         try:
             source = self._open_source(self.uri)
             live = LiveTracker(source, self.tracker_name, self.params, None, seed=self.seed, recordable=True,
-                               on_result=self._on_result, keep_history=False, warm=self._warm)
+                               on_result=self._on_result, keep_history=False, warm=self._warm,
+                               guides=self.guides, floor=self.floor)
             self._warm = False
             with self._lock:
                 if self._phase == "stopped":  # Stop came while the tracker warmed up

@@ -302,10 +302,18 @@ def on_serve(ctx: AppContext, _server: Any, args: argparse.Namespace | None) -> 
     from app.commands.record import open_source_arg
     from app.running import load_params
 
+    from app.live.guide import open_guide
+    from sessions.floor import load_calibration
+
     tracker = getattr(args, "live_tracker", None) or "rgbd"
     params = load_params(tracker, None, getattr(args, "live_preset", None) or "default")
+    floor_path = getattr(args, "live_floor", None)
+    floor = load_calibration(floor_path) if floor_path is not None else None
+    guides = [open_guide(url) for url in getattr(args, "live_guide", None) or []]
+    for g in guides:
+        print(f"ctrack serve: live: guide stream on {g.url}", file=sys.stderr, flush=True)
     service = LiveService(uri, open_source_arg, tracker, params, store=ctx.store,
-                          recordings=ctx.config.home / "recordings")
+                          recordings=ctx.config.home / "recordings", guides=guides, floor=floor)
     display = LiveDisplay(service)
     said: list[str | None] = [None]
 
@@ -324,6 +332,8 @@ def on_serve(ctx: AppContext, _server: Any, args: argparse.Namespace | None) -> 
     def close() -> None:
         service.close()
         display.close()
+        for g in guides:
+            g.close()
         if spec in PANELS:  # a later server in this process without --live has no Live tab
             PANELS.remove(spec)
         report = display.report()
