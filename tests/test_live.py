@@ -220,3 +220,28 @@ def test_recording_started_and_stopped_while_running_holds_the_frames_that_arriv
     src = open_sequence(note)
     assert np.array_equal(got.load_colour(0), src.load_colour(ids[0]))
     assert live.stop_recording() is None  # nothing under way any more
+
+
+def test_a_box_drawn_on_an_older_frame_starts_the_tracker_there_and_steps_on(note: Path) -> None:
+    # The Live tab: the frame on screen is older than the newest; the box fits the frame it was drawn on.
+    from sessions.sources.replay import ReplaySource
+    from tracker import registry
+
+    seq = open_sequence(note)
+    box = seq.ground_truth[8].box_xywh
+    shown: dict[int, object] = {}
+
+    def on_result(frame, _result, _msg) -> None:
+        shown[frame.frame_id] = frame
+        if frame.frame_id == 10:
+            live.reinit(box, shown[8])
+
+    params = load_params("ct-kalman")
+    live = LiveTracker(ReplaySource(seq, paced=False), "ct-kalman", params, None, on_result=on_result,
+                       lockstep=True, warm=False)
+    s = live.run()
+    ref = registry.create("ct-kalman", params, seed=0)
+    ref.init(seq.load_colour(8), seq.load_depth(8), box)
+    expected = [ref.step(seq.load_colour(i), seq.load_depth(i)).box_xywh for i in range(11, FRAMES)]
+    assert [r.index for r in s.records] == list(range(11, FRAMES))
+    assert [r.box_xywh for r in s.records] == expected

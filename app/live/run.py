@@ -172,6 +172,7 @@ class LiveTracker:
         self.summary = LiveSummary()
         self._lock = threading.Lock()
         self._pending_box: BoxXYWH | None = self.init_box
+        self._pending_on: CapturedFrame | None = None
         self._tracking = False
         self._last: tuple[int, str, int | None] = (-1, WAITING, None)  # frame id, state, row of the last step
         self._window: tuple[float, float, float, float] = (float("nan"),) * 4  # fps, p50, max latency, at
@@ -179,11 +180,16 @@ class LiveTracker:
     def stop(self) -> None:
         self.capture.stop()
 
-    def reinit(self, box: BoxXYWH) -> None:
-        """(Re)start tracking ``box`` on the next frame the loop takes; callable from any thread."""
+    def reinit(self, box: BoxXYWH, on: CapturedFrame | None = None) -> None:
+        """(Re)start tracking ``box``; callable from any thread.
+
+        ``on``: the frame the box was drawn on (the one on screen, a little older than the newest): the
+        tracker is initialised there and steps straight on to the next frame the loop takes, so the box
+        fits the target however far it moved meanwhile. None: initialised on the next frame itself.
+        """
         box = BoxXYWH(*box).validate("box")
         with self._lock:
-            self._pending_box = box
+            self._pending_box, self._pending_on = box, on
 
     # -- recording while running ------------------------------------------------------------------------
     def _writer(self, out: Path, overwrite: bool) -> PTBWriter:
@@ -276,12 +282,14 @@ class LiveTracker:
 
     def _step(self, frame: CapturedFrame) -> StepResult | None:
         with self._lock:
-            box, self._pending_box = self._pending_box, None
+            box, on, self._pending_box, self._pending_on = self._pending_box, self._pending_on, None, None
         if box is not None:
             if self.summary.tracked:  # a re-initialisation: a fresh tracker, nothing carried over
                 self.tracker = self._make_tracker()
             self._tracking = True
-            return self.tracker.init(frame.colour_bgr, frame.depth_m, box)
+            if on is None or on.frame_id >= frame.frame_id:
+                return self.tracker.init(frame.colour_bgr, frame.depth_m, box)
+            self.tracker.init(on.colour_bgr, on.depth_m, box)
         if not self._tracking:
             return None
         return self.tracker.step(frame.colour_bgr, frame.depth_m)

@@ -155,13 +155,13 @@ class LiveService:
         with self._lock:
             return self._thread is not None and self._thread.is_alive()
 
-    def init_box(self, box: BoxXYWH) -> None:
-        """Start, or restart, tracking ``box`` on the next frame."""
+    def init_box(self, box: BoxXYWH, on: CapturedFrame | None = None) -> None:
+        """Start, or restart, tracking ``box``, drawn on frame ``on`` (see :meth:`LiveTracker.reinit`)."""
         with self._lock:
             live = self._live
         if live is None:
             raise ValueError("the stream is not running: press Start first")
-        live.reinit(box)
+        live.reinit(box, on)
 
     def _run(self) -> None:
         try:

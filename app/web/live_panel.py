@@ -173,7 +173,7 @@ class LivePanel(Panel):
         self.show_live = gui.add_checkbox("Show the live stream", initial_value=True,
                                           hint="Off: the canvas shows the Annotate tab's frames again")
         self._latency: collections.deque[tuple[float, float]] = collections.deque()
-        self._geometry: tuple[render.View, render.Letterbox] | None = None
+        self._geometry: tuple[render.View, render.Letterbox, LiveFrame] | None = None  # of the image on screen
         self._send_lock = threading.Lock()
         self.start = self.stop = self.record = self.stop_record = self.open_saved = self.name = None
         if view.is_viewer:
@@ -238,7 +238,7 @@ class LivePanel(Panel):
         except Exception:  # noqa: BLE001 - the tab has gone; it is removed on disconnect
             return None
         sent = time.perf_counter()
-        self._geometry = (view, box)
+        self._geometry = (view, box, lf)
         ms = (sent - f.received_s) * 1e3
         self._latency.append((sent, ms))
         while self._latency and self._latency[0][0] < sent - LATENCY_WINDOW_S:
@@ -248,11 +248,11 @@ class LivePanel(Panel):
     def _on_rect(self, uv_min: Any, uv_max: Any) -> None:
         if not self.showing or self._geometry is None:
             return  # the canvas is the Annotate tab's
-        view, box = self._geometry
+        view, box, shown = self._geometry
         got = render.canvas_rect_to_box(tuple(uv_min), tuple(uv_max), view, box)
         if got is None:
             return
-        self.service.init_box(got)
+        self.service.init_box(got, shown.frame)  # on the frame it was drawn on, not the newest
         self.view.notify("Tracking", f"from the box drawn at ({got.x:.0f}, {got.y:.0f}) {got.w:.0f}×{got.h:.0f}",
                          colour="green", seconds=2.0)
 
