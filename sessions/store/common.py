@@ -56,6 +56,18 @@ def params_json(params: Any, what: str) -> str:
         raise ValueError(f"{what}: parameters are not JSON-serialisable ({err})") from None
 
 
+def versioned_row(c: sqlite3.Connection, select: str, args: list[Any], version: int | None, *, column: str,
+                  name: str, missing: str) -> tuple[Any, ...]:
+    """The row of ``select`` (a query ending in a WHERE clause over ``args``) at ``version`` of its
+    ``column``, or at the highest version; none is ``StoreError("{missing} 'name' [version v]")``."""
+    if version is not None:
+        select, args = f"{select} AND {column} = ?", [*args, version]
+    row: tuple[Any, ...] | None = c.execute(f"{select} ORDER BY {column} DESC LIMIT 1", args).fetchone()
+    if row is None:
+        raise StoreError(f"{missing} {name!r}" + (f" version {version}" if version is not None else ""))
+    return row
+
+
 def box_or_none(x: Any, y: Any, w: Any, h: Any) -> BoxXYWH | None:
     return None if x is None else BoxXYWH(float(x), float(y), float(w), float(h))
 

@@ -9,7 +9,7 @@ import time
 from typing import Any
 
 from sessions.errors import StoreError
-from sessions.store.common import params_json, session_id, validate_name
+from sessions.store.common import params_json, session_id, validate_name, versioned_row
 from sessions.store.db import Database
 from sessions.store.types import ParamSet
 
@@ -57,17 +57,9 @@ class ParamSets:
         """A parameter set by name (latest version unless ``version`` is given)."""
 
         def body(c: sqlite3.Connection) -> ParamSet:
-            sid = session_id(c, name)
             q = f"SELECT {_PARAM_COLS} FROM param_sets p WHERE session_id = ? AND name = ?"
-            args: list[Any] = [sid, set_name]
-            if version is not None:
-                q += " AND version = ?"
-                args.append(version)
-            r = c.execute(q + " ORDER BY version DESC LIMIT 1", args).fetchone()
-            if r is None:
-                which = f"{set_name!r}" + (f" version {version}" if version is not None else "")
-                raise StoreError(f"session {name!r}: no parameter set {which}")
-            return _param(name, r)
+            return _param(name, versioned_row(c, q, [session_id(c, name), set_name], version, column="version",
+                                              name=set_name, missing=f"session {name!r}: no parameter set"))
 
         return self._db.read(body)
 

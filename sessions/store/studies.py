@@ -28,7 +28,7 @@ from typing import Any
 
 from sessions.errors import StoreError
 from sessions.records import RunRecord
-from sessions.store.common import validate_name
+from sessions.store.common import validate_name, versioned_row
 from sessions.store.db import Database
 
 
@@ -274,16 +274,8 @@ class Studies:
         """A tuned parameter set by name (latest version unless ``version``)."""
 
         def body(c: sqlite3.Connection) -> TunedParams:
-            q = _TUNED_SELECT + " WHERE p.name = ?"
-            args: builtins.list[str | int] = [name]
-            if version is not None:
-                q += " AND p.version = ?"
-                args.append(version)
-            row = c.execute(q + " ORDER BY p.version DESC LIMIT 1", args).fetchone()
-            if row is None:
-                which = f"{name!r}" + (f" version {version}" if version is not None else "")
-                raise StoreError(f"no tuned parameter set {which}")
-            return _tuned(row)
+            return _tuned(versioned_row(c, _TUNED_SELECT + " WHERE p.name = ?", [name], version, column="p.version",
+                                        name=name, missing="no tuned parameter set"))
 
         return self._db.read(body)
 

@@ -43,11 +43,42 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from sessions.frames import GroundTruth, Sequence
 from sessions.synthetic.geometry import Intrinsics
 from tracker.params import param, validate
 
-#: Kinect v1 VGA stream size.
+#: Kinect v1 VGA stream size and frame rate.
 WIDTH, HEIGHT = 640, 480
+FPS = 30.0
+
+
+class KinectSequence(Sequence):
+    """A rendered Kinect v1 recording: WIDTH×HEIGHT colour with registered depth at FPS. What the scenario
+    and robot scenes share; a subclass sets ``_n`` (frames) and ``_gt`` and renders the frames."""
+
+    format = "synthetic"
+    gt_origin = 0
+    _n: int
+    _gt: list[GroundTruth]
+
+    def __len__(self) -> int:
+        return self._n
+
+    @property
+    def ground_truth(self) -> list[GroundTruth]:
+        return self._gt
+
+    @property
+    def fps(self) -> float:
+        return FPS
+
+    @property
+    def has_depth(self) -> bool:
+        return True
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        return WIDTH, HEIGHT
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from sessions.frames import ABSENT, GroundTruth, Sequence
+from sessions.frames import ABSENT, GroundTruth
 from sessions.synthetic.geometry import (
     Intrinsics,
     PlaneView,
@@ -52,9 +52,11 @@ from sessions.synthetic.geometry import (
     view_plane,
 )
 from sessions.synthetic.kinect import (
+    FPS,
     HEIGHT,
     WIDTH,
     KinectParams,
+    KinectSequence,
     bank_slice,
     colour_noise_bank,
     expose_colour,
@@ -68,7 +70,6 @@ FloatArray = npt.NDArray[np.float64]
 #: (colour BGR, depth m, labels) of one rendered frame.
 Rendered = tuple[npt.NDArray[np.uint8], npt.NDArray[np.float32], npt.NDArray[np.uint8]]
 
-FPS = 30.0
 BOX_SIZE_M = (0.8, 0.6)
 #: The floor point where the paper's book hid the guiding object.
 OCCLUSION_POINT_M = (0.6, 0.4)
@@ -197,11 +198,8 @@ class _Plane:
             raise ValueError(f"robot scene plane {self.label}: give a flat colour or a texture, exactly one")
 
 
-class RobotScene(Sequence):
+class RobotScene(KinectSequence):
     """The overhead robotic-test scene as a lazily rendered :class:`~sessions.frames.Sequence` (see the module)."""
-
-    format = "synthetic"
-    gt_origin = 0
 
     def __init__(self, seed: int = 0, *, spec: RobotSceneSpec | None = None, kinect: KinectParams | None = None,
                  texture_dir: Path | None = None) -> None:
@@ -378,25 +376,6 @@ class RobotScene(Sequence):
         return GroundTruth.box(x0, y0, c0 + int(cols[-1]) + 1 - x0, r0 + int(rows[-1]) + 1 - y0), occ
 
     # ------------------------------------------------------------ Sequence API
-
-    def __len__(self) -> int:
-        return self._n
-
-    @property
-    def ground_truth(self) -> list[GroundTruth]:
-        return self._gt
-
-    @property
-    def fps(self) -> float:
-        return FPS
-
-    @property
-    def has_depth(self) -> bool:
-        return True
-
-    @property
-    def image_size(self) -> tuple[int, int]:
-        return WIDTH, HEIGHT
 
     def load_colour(self, index: int) -> np.ndarray:
         return self.render(index)[0].copy()

@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from sessions.frames import ABSENT, Frame, GroundTruth, Sequence
+from sessions.frames import ABSENT, Frame, GroundTruth
 from sessions.readers.ctrack import FrameFlags, write_sequence
 from sessions.synthetic.geometry import (
     PlaneView,
@@ -25,10 +25,12 @@ from sessions.synthetic.geometry import (
     texture_homography,
 )
 from sessions.synthetic.kinect import (
+    FPS,
     HEIGHT,
     WIDTH,
     MIN_MOTION_BLUR_PX,
     KinectParams,
+    KinectSequence,
     bank_slice,
     colour_noise_bank,
     expose_colour,
@@ -48,7 +50,6 @@ from sessions.synthetic.scenarios import (
 from sessions.synthetic.textures import texture_source
 from tracker.params import to_dict
 
-FPS = 30.0
 #: Shortest sequence a scenario can be made with: its scripted events need this many frames.
 MIN_FRAMES = 30
 #: A target with less than this fraction of its projected area inside the image is flagged out_of_view.
@@ -85,15 +86,12 @@ class TargetVisibility:
     inside_fraction: float  # projected area inside the image / whole projected area
 
 
-class SyntheticSequence(Sequence):
+class SyntheticSequence(KinectSequence):
     """A rendered Kinect-like RGB-D scenario (see :mod:`sessions.synthetic` for the model and GT rule).
 
     Construction computes the scene state and GT of every frame (cheap); ``render(i)`` draws one frame
     (colour, depth, labels) and the last one rendered is cached, so ``frame(i)`` renders once.
     """
-
-    format = "synthetic"
-    gt_origin = 0
 
     def __init__(self, scenario: str, seed: int = 0, frames: int | None = None, *,
                  kinect: KinectParams | None = None, texture_dir: Path | None = None) -> None:
@@ -139,25 +137,6 @@ class SyntheticSequence(Sequence):
         self._cache: tuple[int, RenderedFrame] | None = None
 
     # ------------------------------------------------------------ Sequence API
-
-    def __len__(self) -> int:
-        return self._n
-
-    @property
-    def ground_truth(self) -> list[GroundTruth]:
-        return self._gt
-
-    @property
-    def fps(self) -> float:
-        return FPS
-
-    @property
-    def has_depth(self) -> bool:
-        return True
-
-    @property
-    def image_size(self) -> tuple[int, int]:
-        return WIDTH, HEIGHT
 
     # Copies, like a reader's freshly decoded arrays: a caller drawing on a frame must not alter the cache.
     def load_colour(self, index: int) -> np.ndarray:
