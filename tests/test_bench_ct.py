@@ -9,9 +9,12 @@ import pytest
 
 from app.cli import main
 from app.commands.bench import SWEEP_FEATURES, SWEEP_RADII, SpeedProbe
+from sessions.evaluate import iou
 from tracker import registry
+from tracker.types import StepResult
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["ct", "ct-kalman"])
 def test_benchmark_ct_step_on_the_speed_probe(benchmark, name):
     probe = SpeedProbe(frames=4)
@@ -19,8 +22,17 @@ def test_benchmark_ct_step_on_the_speed_probe(benchmark, name):
     tracker = registry.create(name, seed=0)
     tracker.init(frames[0], None, probe.ground_truth[0].box_xywh)
     i = iter(range(1, 10**9))
-    result = benchmark(lambda: tracker.step(frames[next(i) % 3 + 1], None))
-    assert result.box_xywh is not None and result.box_xywh.w == 80
+    steps: list[tuple[int, StepResult]] = []  # (frame, result) of every call the benchmark makes
+
+    def step() -> StepResult:
+        k = next(i) % 3 + 1
+        steps.append((k, tracker.step(frames[k], None)))
+        return steps[-1][1]
+
+    benchmark(step)
+    # What is timed is a step that tracks: the first one (2 frames after init, the target 4 px on) is on it.
+    k, first = steps[0]
+    assert first.box_xywh is not None and iou(first.box_xywh, probe.ground_truth[k].box_xywh) > 0.5
 
 
 def test_speed_probe_is_the_speed_target_setting():
@@ -34,6 +46,7 @@ def test_speed_probe_is_the_speed_target_setting():
     assert set(np.unique(patch)) <= {0, 255}  # the block texture sits exactly at the GT box
 
 
+@pytest.mark.slow
 def test_bench_json_reports_ratios_to_mil_and_sweeps(capsys, monkeypatch):
     import app.commands.bench as bench_cmd
 
@@ -68,6 +81,7 @@ def test_bench_rejects_bad_arguments(capsys):
     assert "--runs" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_bench_runs_trackers_with_a_params_file_over_their_preset(tmp_path, capsys):
     params = tmp_path / "narrow.json"
     params.write_text(json.dumps({"search_radius_px": 10.0}))
@@ -103,6 +117,7 @@ print(json.dumps({"frames": len(paths), "fps": 100.0 * len(paths), "cpu_seconds"
 """
 
 
+@pytest.mark.slow
 def test_bench_times_an_external_baseline_on_its_own_frames_in_the_same_rounds(tmp_path, capsys):
     fake = tmp_path / "fake_ct.py"
     fake.write_text(FAKE_BASELINE)

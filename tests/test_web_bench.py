@@ -22,6 +22,8 @@ from sessions.frames import Frame, GroundTruth
 from sessions.readers import write_sequence
 from sessions.store import Store
 
+pytestmark = pytest.mark.slow  # left out of the quick loop (CONTRIBUTING: Running)
+
 N = 40
 
 
@@ -71,12 +73,15 @@ def test_baseline_decode_one_frame_pair(benchmark, view: ClientView) -> None:
     seq = view.ctx.sequence
     steps = itertools.cycle(range(N))
 
-    def decode() -> None:
+    def decode() -> tuple[np.ndarray, np.ndarray | None]:
         i = next(steps)
-        seq.load_colour(i)
-        seq.load_depth(i)
+        return seq.load_colour(i), seq.load_depth(i)
 
-    benchmark(decode)
+    colour, depth = benchmark(decode)
+    # The baseline decodes a whole pair as written: 640×480 BGR, and depth in metres within the written 0.5–4.5 m.
+    assert colour.shape == (480, 640, 3) and colour.dtype == np.uint8
+    assert depth is not None and depth.shape == (480, 640) and depth.dtype == np.float32
+    assert 0.5 <= float(depth.min()) and float(depth.max()) <= 4.5
 
 
 # ---------------------------------------------------------------------------------------------------
