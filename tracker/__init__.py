@@ -7,9 +7,12 @@ a UI or storage. Where things are:
 
 * the trackers: ``ct``, ``ct_kalman``, ``vrv``, ``mil``, ``static``, and ``rgbd`` (the paper's
   composition; its per-frame step is ``RGBDTracker.step``: measure → decide → apply);
-* Table 1, its measures and bands, and the state machine, as pure functions: ``feedback``;
+* CT's Kalman filter of the box centre (the paper's eqs. 3–13): ``kalman``;
+* Table 1, its measures and bands, and the state machine, as pure functions: ``feedback``, over the
+  parameters it declares in ``feedback_params``;
 * the target-depth measures on the raw depth image: ``target_depth``; the depth enhancement: ``depth``;
-* parameters declared once (``params``), the tracker registry (``registry``), the shared types (``types``).
+* parameters declared once (``params``), the tracker registry (``registry``), the shared types (``types``),
+  small per-frame statistics faster than numpy's generic reductions (``stats``).
 
     from tracker import registry, run_sequence, BoxXYWH
     trk = registry.create("ct", seed=0)
