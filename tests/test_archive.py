@@ -44,6 +44,7 @@ def _archive(kind: str, path: Path, members: dict[str, bytes]) -> Path:
     return _zip(path.with_suffix(".zip"), members) if kind == "zip" else _tar(path.with_suffix(".tgz"), members)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["zip", "tar"])
 def test_extracts_members_and_skips_macos_forks(tmp_path: Path, kind: str) -> None:
     src = _archive(kind, tmp_path / "up", {"seq/img/0001.jpg": b"x" * 10, "seq/groundtruth_rect.txt": b"1,2,3,4\n",

@@ -167,6 +167,7 @@ def test_raw_websocket_without_token_is_refused_and_never_connects(guarded):
     assert connected == []  # the app never saw a client: no frames sent, no callbacks reachable
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "how",
     ["query", "cookie", "bearer"],
@@ -187,6 +188,7 @@ def test_raw_websocket_with_token_connects(guarded, how):
     assert len(connected) == 1
 
 
+@pytest.mark.slow
 def test_role_of_client_follows_the_token(guarded):
     server, connected = guarded
     roles: list[Role] = []
@@ -200,6 +202,7 @@ def test_role_of_client_follows_the_token(guarded):
     assert roles == [Role.VIEWER, Role.EDITOR]
 
 
+@pytest.mark.slow
 def test_plain_server_is_unaffected():
     # The hook is installed process-wide in viser's infra module; a server built without a policy
     # must keep serving without a token (the loopback single-user case).

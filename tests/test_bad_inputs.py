@@ -416,6 +416,7 @@ CASES: dict[str, Case] = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(CASES))
 def test_bad_input_gets_one_line_naming_it(name: str, scratch: Path, request: pytest.FixtureRequest) -> None:
     case = CASES[name]

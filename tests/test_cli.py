@@ -62,6 +62,7 @@ def test_otb_results_are_one_based(tmp_path):
     assert [float(v) for v in lines[0].split(",")] == [float(v) for v in gt_first.replace("\t", ",").split(",")]
 
 
+@pytest.mark.slow
 def test_table_static_json(tmp_path, capsys):
     seq = _tiny_sequence(tmp_path)
     assert main(["table", "--trackers", "static", str(seq), "--json"]) == 0
@@ -90,6 +91,7 @@ def test_errors_are_one_line_without_traceback(tmp_path, capsys, argv, message):
     assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_synth_same_seed_same_bytes_and_every_command_reads_it(tmp_path, capsys, monkeypatch):
     import app.running
     from sessions.readers import CtrackSequence
@@ -132,6 +134,7 @@ def test_synth_same_seed_same_bytes_and_every_command_reads_it(tmp_path, capsys,
     assert json.loads(capsys.readouterr().out)["frames_scored"] == 30
 
 
+@pytest.mark.slow
 @pytest.mark.shared_data
 def test_table_static_on_every_shared_otb_sequence(capsys):
     """The issue's "done when": the static baseline over all shared OTB sequences, checked against SR and
@@ -176,6 +179,7 @@ def test_eval_human_table_names_every_metric(tmp_path, capsys):
     ]
 
 
+@pytest.mark.slow
 @pytest.mark.shared_data  # the real Couple, on which the default search moves the box > 4 px
 def test_track_params_file_is_applied(tmp_path, capsys):
     couple = str(OTB_DIR / "Couple")
@@ -196,6 +200,7 @@ def test_track_params_file_is_applied(tmp_path, capsys):
     assert "n_features" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_track_imports_only_what_tracking_needs(tmp_path):
     # Start-up time (issue #21): `ctrack track` must not pay for the web tool's, Dask's or optuna's imports.
     import subprocess

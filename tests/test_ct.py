@@ -244,6 +244,7 @@ def test_training_positions_are_the_in_frame_part_of_the_disk_wherever_the_box_i
     assert len(_inside((10, 10), offsets, 37, lim)) < len(offsets)
 
 
+@pytest.mark.slow
 def test_the_grid_kernel_and_the_gather_kernel_give_identical_features():
     from tracker.ct import _features, _features_grid, _region_integral, disk_offsets
 

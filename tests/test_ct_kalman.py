@@ -66,6 +66,7 @@ def test_offset_table_has_the_requested_spread_and_truncation():
         table.offsets(20001, 5.0, 10.0)
 
 
+@pytest.mark.slow
 def test_ct_kalman_keeps_a_fast_target_that_ct_with_the_same_radius_loses():
     radius = 25.0
     ct_last, ctk_mean, ctk_min = [], [], []
@@ -164,6 +165,7 @@ def test_params_validation():
     assert (paper.ct.search_radius_px, paper.ct.n_features, paper.ct.learning_rate) == (50.0, 50, 0.85)
 
 
+@pytest.mark.slow
 def test_the_centre_filter_computes_what_filterpy_does_bit_for_bit():
     from filterpy.kalman import predict, update
 

@@ -137,6 +137,7 @@ _box = st.tuples(_coord, _coord, _size, _size).map(lambda t: BoxXYWH(*t))
 _gt = st.one_of(_box.map(lambda b: GroundTruth.box(*b)), st.just(ABSENT), st.just(UNLABELLED))
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(_gt, st.one_of(st.none(), _box)), min_size=1, max_size=30))
 def test_vectorised_frame_scores_equal_the_per_frame_definition(pairs):

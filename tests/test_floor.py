@@ -138,6 +138,7 @@ def test_bad_calibration_files(tmp_path: Path, content: str | None, problem: str
     assert str(path) in str(info.value)
 
 
+@pytest.mark.slow
 def test_cli_floor_homography_and_plane(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from app.cli import main
     from sessions.synthetic.robot_scene import RobotScene

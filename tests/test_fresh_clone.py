@@ -20,8 +20,9 @@ import pytest
 
 from tests.conftest import REPO
 
-pytestmark = pytest.mark.skipif(shutil.which("git") is None or not (REPO / ".git").exists(),
-                                reason="needs git and a git checkout of ctrack")
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(shutil.which("git") is None or not (REPO / ".git").exists(),
+                                 reason="needs git and a git checkout of ctrack")]
 
 
 @pytest.fixture(scope="module")

@@ -41,6 +41,7 @@ def _boxes(store: Store, name: str) -> dict[int, BoxXYWH | None]:
     return {a.frame: a.box for a in store.annotations(name)}
 
 
+@pytest.mark.slow
 def test_json_round_trip_keeps_every_field(store: Store, tmp_path: Path) -> None:
     _fill(store)
     rep = gtio.export_gt(store, "a", tmp_path / "gt.json", "json")

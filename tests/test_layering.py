@@ -54,6 +54,7 @@ def test_tracker_reads_no_files(path: Path) -> None:
     assert not io, f"{path.relative_to(ROOT)} calls {sorted(io)}"
 
 
+@pytest.mark.slow
 def test_only_the_session_store_speaks_sql() -> None:
     users = sorted(
         p.relative_to(ROOT).as_posix()

@@ -32,6 +32,7 @@ def init_box(path: Path) -> str:
     return ",".join(f"{v:g}" for v in box)
 
 
+@pytest.mark.slow
 def test_live_gives_the_boxes_ctrack_track_gives_on_the_recording(note: Path, tmp_path: Path,
                                                                     capsys: pytest.CaptureFixture[str]) -> None:
     box, n = init_box(note), 20
@@ -54,6 +55,7 @@ def test_live_gives_the_boxes_ctrack_track_gives_on_the_recording(note: Path, tm
     assert len(live_lines) == n and live_lines == track_out.read_text().splitlines()
 
 
+@pytest.mark.slow
 def test_a_slow_step_takes_the_newest_frame_and_counts_the_skips(note: Path) -> None:
     seq = open_sequence(note)
     src = open_source(f"replay:{note}@60")
@@ -72,6 +74,7 @@ def test_a_slow_step_takes_the_newest_frame_and_counts_the_skips(note: Path) -> 
     assert max(np.diff(ids)) >= 3 and ids[-1] == FRAMES - 1
 
 
+@pytest.mark.slow
 def test_guide_stream_over_loopback_udp_carries_every_frame(note: Path) -> None:
     seq = open_sequence(note)
     rx = UdpGuideReceiver("udp://127.0.0.1:0")
@@ -157,6 +160,7 @@ def test_cli_live_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     assert "realsense" in err[1] and "tcp://h:1" in err[2]
 
 
+@pytest.mark.slow
 def test_without_a_box_frames_pass_untracked_until_a_box_is_given_and_reinit_starts_afresh(note: Path) -> None:
     # The web tool's use of the loop: no --init box; a box drawn at frame 5 and another at frame 20.
     from sessions.sources.replay import ReplaySource
@@ -192,6 +196,7 @@ def test_without_a_box_frames_pass_untracked_until_a_box_is_given_and_reinit_sta
     assert [r.box_xywh for r in again.records] == [r.box_xywh for r in s.records if r.index >= 21]
 
 
+@pytest.mark.slow
 def test_recording_started_and_stopped_while_running_holds_the_frames_that_arrived_in_between(
         note: Path, tmp_path: Path) -> None:
     out = tmp_path / "rec"
@@ -222,6 +227,7 @@ def test_recording_started_and_stopped_while_running_holds_the_frames_that_arriv
     assert live.stop_recording() is None  # nothing under way any more
 
 
+@pytest.mark.slow
 def test_a_box_drawn_on_an_older_frame_starts_the_tracker_there_and_steps_on(note: Path) -> None:
     # The Live tab: the frame on screen is older than the newest; the box fits the frame it was drawn on.
     from sessions.sources.replay import ReplaySource

@@ -23,6 +23,8 @@ from sessions.sources.replay import ReplaySource
 from sessions.synthetic.robot_scene import RobotScene
 from tracker import registry
 
+pytestmark = pytest.mark.slow  # left out of the quick loop (CONTRIBUTING: Running)
+
 N_FRAMES = 60
 
 

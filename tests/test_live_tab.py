@@ -16,6 +16,8 @@ from sessions.store import Store
 from sessions.synthetic import write_scenario
 from tests.e2e.ui import wait_for
 
+pytestmark = pytest.mark.slow  # left out of the quick loop (CONTRIBUTING: Running)
+
 FRAMES = 60
 
 

@@ -42,6 +42,7 @@ def _last_box_and_details() -> tuple[BoxXYWH, list[bool]]:
     return recs[-1].box_xywh, [isinstance(r.detail, MILDetail) for r in recs[1:]]
 
 
+@pytest.mark.slow
 def test_mil_follows_a_slow_target():
     # In a fresh process: cv2.TrackerMIL's result depends on what the process did before (not on
     # cv2.setRNGSeed: other tests' OpenCV and Dask activity moved its last box by up to 9 px).

@@ -69,6 +69,7 @@ def _quiet(d: RandomDraw) -> bool:
 # ---------------------------------------------------------------- the draw
 
 
+@pytest.mark.slow
 def test_draw_of_is_the_scene_draw_and_the_length_does_not_change_it() -> None:
     for seed in (0, 7, 1003):
         a, b = make_scenario("random", seed, 40), make_scenario("random", seed, 90)
@@ -270,12 +271,14 @@ FACTOR_CASES: list[tuple[str, Callable[[RandomDraw], bool], Callable[[RandomSequ
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", FACTOR_CASES, ids=[c[0] for c in FACTOR_CASES])
 def test_factor_is_drawn_as_stated(case: tuple[str, Callable, Callable]) -> None:
     _, pred, check = case
     check(_scene(pred))
 
 
+@pytest.mark.slow
 def test_timeline_agrees_with_the_ground_truth() -> None:
     seq = _scene(lambda d: len(d.occlusions) >= 2 and d.exit is not None)
     tl = seq.timeline
@@ -289,6 +292,7 @@ def test_timeline_agrees_with_the_ground_truth() -> None:
 # ---------------------------------------------------------------- files, split, CLI
 
 
+@pytest.mark.slow
 def test_same_seed_same_bytes_and_scene_json(tmp_path: Path) -> None:
     seed = _seed(lambda d: d.exit is not None and len(d.occlusions) >= 1)
     a = write_random_scene(tmp_path / "a", seed, frames=32)
@@ -360,6 +364,7 @@ def test_scenario_specs_errors(text: str, message: str) -> None:
         scenario_specs(text)
 
 
+@pytest.mark.slow
 def test_table_breaks_sr_down_by_factor(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     assert main(["table", "--trackers", "static", "--scenarios", "random:0-2,note", "--frames", "30", "--json",
                  "--workers", "1"]) == 0

@@ -101,6 +101,7 @@ class DecodeCounter:
         monkeypatch.setattr(cv2, "imdecode", counting)
 
 
+@pytest.mark.slow
 @pytest.mark.shared_data
 def test_opening_decodes_nothing_and_iteration_decodes_one_frame_at_a_time(monkeypatch: pytest.MonkeyPatch) -> None:
     counter = DecodeCounter(monkeypatch)

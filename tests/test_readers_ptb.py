@@ -81,6 +81,7 @@ def occ4(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return make_ptb(tmp_path_factory.mktemp("ptb"), "new_ex_occ4")
 
 
+@pytest.mark.slow
 @pytest.mark.shared_data
 def test_full_fixture_sequence(occ4: Path) -> None:
     seq = open_sequence(occ4)
@@ -100,6 +101,7 @@ def test_full_fixture_sequence(occ4: Path) -> None:
     assert f.colour_bgr.shape == (PTB_H, PTB_W, 3)
 
 
+@pytest.mark.slow
 @pytest.mark.shared_data
 def test_rotated_depth_is_decoded_to_metres(occ4: Path) -> None:
     seq = PTBSequence(occ4)
@@ -114,6 +116,7 @@ def test_rotated_depth_is_decoded_to_metres(occ4: Path) -> None:
         assert depth[0, 0] == 0.0  # no reading stays 0
 
 
+@pytest.mark.slow
 @pytest.mark.shared_data
 def test_unrotated_copy_is_detected(tmp_path: Path, occ4: Path) -> None:
     plain = make_ptb(tmp_path, "new_ex_occ4", n_frames=4, rotated=False)

@@ -31,6 +31,7 @@ def test_frames_give_back_exactly_the_evaluation_arrays():
     assert frames.feedback_row is None  # no records with a Table 1 row
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_rgbd_records_carry_confidence_and_the_table1_row_and_mode(tmp_path, capsys):
     seq = moving_target_sequence(tmp_path, "s", 12, seed=2)
@@ -42,6 +43,7 @@ def test_rgbd_records_carry_confidence_and_the_table1_row_and_mode(tmp_path, cap
     assert any(s is not None for s in rec.frames.score)
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_table_json_keeps_its_keys_and_its_records_read_back(tmp_path, capsys):
     seq = moving_target_sequence(tmp_path, "s", 12, seed=1)

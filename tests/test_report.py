@@ -156,6 +156,7 @@ def outcome_params(tracker: str):
     return registry.get(tracker).default_params()
 
 
+@pytest.mark.slow
 def test_rgbd_trace_carries_the_fired_row_and_mode():
     seq = open_sequence_arg("synth:note", frames=30)
     outcome = track(seq, "rgbd", seed=1)
@@ -173,6 +174,7 @@ def _images(html: str) -> list[bytes]:
     return [base64.b64decode(m) for m in re.findall(r'src="data:image/png;base64,([^"]+)"', html)]
 
 
+@pytest.mark.slow
 def test_report_is_one_self_contained_file_with_table_plots_and_provenance(tmp_path, capsys):
     home, ids = _stored_runs(tmp_path, [("static", 0, 0), ("ct", 0, 0), ("ct", 1, 0)])
     out, pdf = tmp_path / "report.html", tmp_path / "report.pdf"
@@ -199,6 +201,7 @@ def test_report_is_one_self_contained_file_with_table_plots_and_provenance(tmp_p
     assert data.startswith(b"%PDF") and len(re.findall(rb"/Type\s*/Page\b", data)) == 1 + 4  # the table, 4 figures
 
 
+@pytest.mark.slow
 def test_report_under_vot_lt_adds_tracking_precision_recall(tmp_path):
     home, ids = _stored_runs(tmp_path, [("ct", 0, 0)])
     out = tmp_path / "lt.html"
@@ -208,6 +211,7 @@ def test_report_under_vot_lt_adds_tracking_precision_recall(tmp_path):
     assert len(_images(html)) == 3 + 3
 
 
+@pytest.mark.slow
 def test_report_of_stored_runs_scores_as_the_store_did(tmp_path, capsys):
     home, ids = _stored_runs(tmp_path, [("rgbd", 4, 2), ("rgbd", 5, 0)])  # different first frames: two records
     out = tmp_path / "runs.html"
@@ -282,6 +286,7 @@ def table_run(tmp_path_factory) -> tuple[list[dict], str, object]:
     return [json.loads(line) for line in out.getvalue().splitlines()], err.getvalue(), plots
 
 
+@pytest.mark.slow
 def test_report_of_a_table_json_file_scores_as_the_table_did(table_run, tmp_path, capsys):
     cells, _, _ = table_run
     results = tmp_path / "table.jsonl"
@@ -307,6 +312,7 @@ def test_report_of_a_table_json_file_scores_as_the_table_did(table_run, tmp_path
     assert "ctrack table --trackers ct,static --seeds 2 synth:note:0" in html
 
 
+@pytest.mark.slow
 def test_table_plots_writes_the_report_figures_as_png_and_svg(table_run):
     _, err, plots = table_run
     files = sorted(p.name for p in plots.iterdir())
@@ -317,6 +323,7 @@ def test_table_plots_writes_the_report_figures_as_png_and_svg(table_run):
     assert all(b"<svg" in (plots / f).read_bytes()[:2000] for f in files if f.endswith(".svg"))
 
 
+@pytest.mark.slow
 def test_report_of_a_sweep_draws_one_curve_per_point_from_its_file_or_its_study(tmp_path, capsys):
     home = tmp_path / "home"
     argv = ["sweep", "synth:note:0", "--tracker", "ct", "--grid", "search_radius_px=15,30", "--seeds", "2",
@@ -339,6 +346,7 @@ def test_report_of_a_sweep_draws_one_curve_per_point_from_its_file_or_its_study(
     assert "ct search_radius_px=15" in out.read_text()
 
 
+@pytest.mark.slow
 def test_a_report_of_summary_only_runs_or_a_missing_input_is_one_line(table_run, tmp_path, capsys):
     from sessions.records import RunRecord
 

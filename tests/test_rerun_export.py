@@ -15,6 +15,8 @@ from sessions.frames import GTState
 from sessions.synthetic import make_scenario
 from tracker.feedback import FeedbackRecord, Report
 
+pytestmark = pytest.mark.slow  # left out of the quick loop (CONTRIBUTING: Running)
+
 N = 30
 
 

@@ -35,6 +35,8 @@ from app.rerun_live import (
 from tests.e2e.conftest import demo_home, demo_home_template, start_server  # noqa: F401 - fixtures
 from tracker.feedback import FeedbackRecord
 
+pytestmark = pytest.mark.slow  # left out of the quick loop (CONTRIBUTING: Running)
+
 REPO = Path(__file__).resolve().parents[1]
 _VIEWER_LINE = re.compile(r"^ctrack serve: rerun viewer at (http://\S+)")
 

@@ -96,6 +96,7 @@ def test_target_depth_hist_is_metric_and_sees_an_occluder():
     assert target_depth_hist(far, box, 0.0, 30, 0.1)[-1] == pytest.approx(1.0)
 
 
+@pytest.mark.slow
 def test_records_are_typed_and_serialisable(note_run):
     _, records = note_run
     recs = [r.detail for r in records[1:]]
@@ -116,6 +117,7 @@ def test_records_are_typed_and_serialisable(note_run):
             assert d.mode is Mode.RECOVERING
 
 
+@pytest.mark.slow
 def test_note_classifier_frozen_during_occlusion_and_reacquired(note_run):
     gt, records = note_run
     stretches = _absent_stretches(gt)
@@ -130,6 +132,7 @@ def test_note_classifier_frozen_during_occlusion_and_reacquired(note_run):
     assert any(r.detail.reinitialised for r in records[last + 1 : last + 16])
 
 
+@pytest.mark.slow
 @pytest.mark.shared_data
 def test_glove2_reports_absent_while_out_of_view():
     # On the photo-textured scene it was written on. With the built-in textures (and on photo seeds 2 and 3)
@@ -144,6 +147,7 @@ def test_glove2_reports_absent_while_out_of_view():
     assert _reacquired_within(gt, records, last + 1, 15)
 
 
+@pytest.mark.slow
 def test_box_follows_depth_on_approach_and_stays_fixed_in_paper_preset():
     gt, records = _run("approach", 120)
     final = records[-1].detail
@@ -186,6 +190,7 @@ def glove1_full_photo(shared_data):
     return _glove1_full(texture_dir=OTB_DIR)
 
 
+@pytest.mark.slow
 def test_glove1_reacquired_by_the_depth_histogram_after_the_occluder_leaves(glove1_full):
     # Full length: on this occlusion VR-V follows the occluder away and the frozen classifier scores the
     # reappeared glove below its reference, so neither the agreement nor the score test passes for ~30
@@ -199,6 +204,7 @@ def test_glove1_reacquired_by_the_depth_histogram_after_the_occluder_leaves(glov
     assert not _reacquired_within(gt, without, last + 1, 15)
 
 
+@pytest.mark.slow
 @pytest.mark.shared_data
 def test_vrv_on_an_occluder_is_reset_while_cts_box_still_holds_the_target(glove1_full_photo):
     # The second glove1 board slides in from the side: VR-V jumps onto it (0.5 m nearer) while the glove
@@ -224,6 +230,7 @@ def _decisions(records) -> list[tuple]:
     return [(r.detail.mode, r.detail.event, r.detail.row_id, r.detail.classifier_updated) for r in records[1:]]
 
 
+@pytest.mark.slow
 def test_a_target_going_behind_an_occluder_is_reported_at_its_last_box_while_its_depth_is_there(glove1_full):
     # The boards on glove1 take VR-V while most of the glove is still visible and CT is still on it:
     # row 14 fires (lost), and for a few frames the glove is still where it was last tracked.
@@ -248,6 +255,7 @@ def test_a_target_going_behind_an_occluder_is_reported_at_its_last_box_while_its
     assert _sr(gt, records) > _sr(gt, without)
 
 
+@pytest.mark.slow
 def test_a_target_that_is_back_but_not_yet_confirmed_is_reported_where_the_evidence_is(glove1_full):
     _, gt, run = glove1_full
     records = run()
@@ -260,6 +268,7 @@ def test_a_target_that_is_back_but_not_yet_confirmed_is_reported_where_the_evide
     assert all(without[r.index].box_xywh is None and without[r.index].detail.report is Report.ABSENT for r in tentative)
 
 
+@pytest.mark.slow
 @pytest.mark.shared_data
 def test_no_probe_around_vrv_while_lost_and_vrv_is_on_a_nearer_surface(glove1_full_photo):
     # While the board covers the glove VR-V rides the board; CT's frozen classifier would only score it.
@@ -288,6 +297,7 @@ def test_no_probe_around_vrv_while_lost_and_vrv_is_on_a_nearer_surface(glove1_fu
     assert lost_on_nearer(_with_feedback(vrv_surface_check=False))[1] >= 20
 
 
+@pytest.mark.slow
 def test_nothing_is_reported_where_the_target_left_the_view():
     # glove2 leaves the view: its last box fills with background, so the coast ends at once (coast_fill_min).
     seq = make_scenario("glove2", seed=0)
@@ -300,6 +310,7 @@ def test_nothing_is_reported_where_the_target_left_the_view():
     assert any(r.box_xywh is not None for r in coasted if gt[r.index].state is GTState.ABSENT)
 
 
+@pytest.mark.slow
 def test_glove2_reacquired_within_15_frames_of_coming_back_into_view_on_every_seed():
     # Full length: the glove leaves the view on the left and comes back there; absent meanwhile.
     seq = make_scenario("glove2", seed=0)
@@ -321,6 +332,7 @@ def _sr(gt, records) -> float:
     return evaluate(gt, boxes).sr
 
 
+@pytest.mark.slow
 def test_note_reacquired_on_every_seed_by_the_classifier_searching_at_the_target_depth():
     # Full length. VR-V and CT's wide lost search follow the occluder off to the right; the uncovered
     # note sits at the densest box of target-depth readings, where the frozen classifier scores it
@@ -338,6 +350,7 @@ def test_note_reacquired_on_every_seed_by_the_classifier_searching_at_the_target
     assert not _reacquired_within(gt, run(1, _with_feedback(recover_depth_search=False)), last + 1, 15)
 
 
+@pytest.mark.slow
 @pytest.mark.shared_data
 def test_vrv_fused_into_cts_kalman_keeps_the_box_on_the_target_on_approach():
     # Seed 2: CT's box creeps 10–18 px above the approaching target while VR-V stays within 2 px;
@@ -403,6 +416,7 @@ def test_densest_target_depth_boxes_are_separate_surfaces_densest_first():
     assert len(_densest(one, scene)) == 1
 
 
+@pytest.mark.slow
 def test_box_readings_of_a_large_box_are_a_bounded_regular_sample():
     from tracker.rgbd import box_readings
 

@@ -65,6 +65,7 @@ def test_follows_a_moving_target_and_holds_the_last_one_when_lost() -> None:
     assert v * 149 / 30 - bot.x_m < p.dead_band_m + 1e-6
 
 
+@pytest.mark.slow
 def test_robot_sim_cli_over_a_real_udp_socket(tmp_path: Path) -> None:
     out = tmp_path / "path.csv"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -105,6 +106,7 @@ def test_designated_path_geometry() -> None:
     assert distance_to_path(np.array([[1.0, 0.0]]), path)[0] == pytest.approx(0.1 * (math.sqrt(2) - 1), abs=2e-3)
 
 
+@pytest.mark.slow
 def test_robot_scene_ground_truth() -> None:
     scene = RobotScene(3)
     assert scene.ground_truth[0].box_xywh is not None and scene.occluded[0] == 0.0

@@ -16,6 +16,7 @@ def frame_bytes(seq) -> int:
     return seq.load_colour(0).nbytes + seq.load_depth(0).nbytes
 
 
+@pytest.mark.slow
 def test_a_budget_keeps_the_first_frames_and_decodes_the_rest_when_asked(seq, capsys):
     frames = FrameCache(seq, start=2, max_bytes=3 * frame_bytes(seq)).load()
     assert len(frames) == 28 and len(frames.kept) == 3
@@ -33,11 +34,13 @@ def test_a_budget_keeps_the_first_frames_and_decodes_the_rest_when_asked(seq, ca
     assert [int(np.count_nonzero(c != seq.load_colour(7 + k))) for k, (c, _) in enumerate(tail)] == [0] * 5
 
 
+@pytest.mark.slow
 def test_without_a_budget_every_frame_is_kept(seq, capsys):
     frames = FrameCache(seq, max_bytes=None).load()
     assert len(frames.kept) == len(seq) and capsys.readouterr().err == ""
 
 
+@pytest.mark.slow
 def test_a_run_over_a_budgeted_cache_equals_one_over_a_full_cache(seq):
     budgeted = track(seq, "ct", seed=1, frames=FrameCache(seq, max_bytes=4 * frame_bytes(seq)), start=0)
     full = track(seq, "ct", seed=1, frames=FrameCache(seq, max_bytes=None), start=0)
@@ -79,6 +82,7 @@ class _Slow:
         return self.inner.load_depth(i)
 
 
+@pytest.mark.slow
 def test_a_run_streams_a_cache_while_a_thread_decodes_it_and_keeps_the_frames(seq):
     from app.running import FrameCache
 
@@ -98,6 +102,7 @@ def test_a_run_streams_a_cache_while_a_thread_decodes_it_and_keeps_the_frames(se
     assert [f[0] is k[0] for f, k in zip(list(cache.stream(5)), cache.load().kept[5:], strict=True)] == [True] * 25
 
 
+@pytest.mark.slow
 def test_a_decoding_error_on_the_cache_thread_is_raised_in_the_run(seq):
     from app.running import FrameCache
 
@@ -128,6 +133,7 @@ def test_prefetch_decodes_ahead_in_order_raises_at_the_bad_frame_and_stops_when_
     assert not open_ended._thread.is_alive()
 
 
+@pytest.mark.slow
 def test_a_run_without_frames_given_decodes_on_a_thread_and_equals_a_cached_run(seq):
     threaded = track(seq, "rgbd", seed=2)
     cached = track(seq, "rgbd", seed=2, frames=FrameCache(seq, max_bytes=None), start=0)

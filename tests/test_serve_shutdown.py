@@ -14,6 +14,8 @@ import pytest
 from app.running import FrameCache, LoadCancelled
 from sessions.synthetic import make_scenario
 
+pytestmark = pytest.mark.slow  # left out of the quick loop (CONTRIBUTING: Running)
+
 
 def test_frame_cache_load_stops_when_asked_and_caches_nothing():
     cache = FrameCache(make_scenario("book", seed=0, frames=40))

@@ -25,6 +25,7 @@ def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]
     return code, out, err
 
 
+@pytest.mark.slow
 def test_new_list_show_export_import(tmp_path: Path, seq: Path, capsys: pytest.CaptureFixture[str]) -> None:
     home = tmp_path / "home"
     code, out, err = _run(capsys, "session", "new", "couple", "--sequence", str(seq), "--home", str(home), "--with-gt")

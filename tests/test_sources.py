@@ -141,6 +141,7 @@ def test_mailbox_keeps_the_newest_and_counts_what_it_replaced() -> None:
     assert last.frame_id == 49 and box.dropped == 49 and box.get(1) is None
 
 
+@pytest.mark.slow
 def test_a_slow_consumer_drops_frames_and_the_count_is_exact(tmp_path: Path) -> None:
     seq = open_sequence(tiny_sequence(tmp_path, n=24))
     cap = Capture(ReplaySource(seq, fps=60.0))
@@ -198,6 +199,7 @@ def test_capture_stops_after_max_seconds_of_camera_time(tmp_path: Path) -> None:
 # ------------------------------------------------------------------ recording
 
 
+@pytest.mark.slow
 def test_record_then_read_back_frames_timestamps_and_intrinsics(tmp_path: Path) -> None:
     seq = open_sequence(tiny_sequence(tmp_path, n=24))
     out = tmp_path / "rec"
@@ -280,6 +282,7 @@ def test_frames_json_is_flushed_while_recording(tmp_path: Path) -> None:
 # ------------------------------------------------------------------ the CLI
 
 
+@pytest.mark.slow
 def test_cli_record_round_trip_and_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     seq = tiny_sequence(tmp_path, n=10)
     out = tmp_path / "rec"

@@ -50,6 +50,7 @@ def test_default_home_follows_env(monkeypatch: pytest.MonkeyPatch, tmp_path: Pat
     assert default_home() == Path("ctrack-data")
 
 
+@pytest.mark.slow
 def test_create_and_get_session(store: Store, seq_dir: Path) -> None:
     info = store.get_session("s1")
     assert info.sequence_path == str(seq_dir.resolve())
@@ -203,6 +204,7 @@ def test_changes_since_and_revision_seen_by_a_second_store(store: Store, tmp_pat
         assert other.changes_since("s1", rev0 + 2) == []
 
 
+@pytest.mark.slow
 def test_history_replay_and_at_revision(store: Store) -> None:
     """Random edits, undos and redos: replaying the history reproduces the current GT, and the GT at
     every past revision equals the snapshot taken then."""
@@ -237,6 +239,7 @@ def test_history_replay_and_at_revision(store: Store) -> None:
         assert store.annotations("s1", at_revision=rev) == snap
 
 
+@pytest.mark.slow
 def test_threads_editing_one_store(store: Store) -> None:
     errors: list[BaseException] = []
     acked: list[int] = []
@@ -441,6 +444,7 @@ def test_vanished_and_changed_sequences_are_reported_per_session(tmp_path: Path)
             s.open_sequence("a")
 
 
+@pytest.mark.slow
 def test_shortened_sequence_is_refused_when_opened(tmp_path: Path) -> None:
     d = otb_copy(tmp_path / "a", "Couple", n_images=12)
     with Store(tmp_path / "h") as s:
@@ -506,6 +510,7 @@ def test_imported_copy_lives_under_home(tmp_path: Path, seq_dir: Path) -> None:
         assert [x.name for x in s.list_sessions()] == []
 
 
+@pytest.mark.slow
 def test_runs_orphaned_by_a_dead_process_are_failed(store: Store, tmp_path: Path) -> None:
     import os
     import subprocess

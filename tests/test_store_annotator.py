@@ -28,6 +28,7 @@ def _labels(store: Store, name: str) -> list[tuple[int, BoxXYWH | None, Origin, 
     return [(a.frame, a.box, a.origin, a.keyframe, a.occluded, a.out_of_view) for a in store.annotations(name)]
 
 
+@pytest.mark.slow
 def test_the_cli_and_the_web_tool_edit_with_the_same_semantics(home: Path, capsys: pytest.CaptureFixture[str]) -> None:
     steps = [("--box", "10,10,20,20", 2), ("--box", "50,30,20,40", 6), ("--occluded", None, 4), ("--absent", None, 9),
              ("--box", "5,5,10,10", 11), ("--delete", None, 9), ("--keyframe", None, 8)]

@@ -22,6 +22,8 @@ from sessions.store import EditKind, Store
 from tests.conftest import REPO
 from tests.fixtures_readers import otb_copy
 
+pytestmark = pytest.mark.slow  # left out of the quick loop (CONTRIBUTING: Running)
+
 N_FRAMES = 20
 
 # Prints "<edit id> <frame> <x>" for a single-frame edit and "<edit id> B <first frame> <x>" for a

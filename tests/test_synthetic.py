@@ -60,11 +60,13 @@ def test_registry_lists_the_five_scenarios_with_the_papers_lengths() -> None:
         assert spec.name == name and spec.description and spec.challenge
 
 
+@pytest.mark.slow
 def test_default_and_overridden_frame_counts() -> None:
     assert len(make_scenario("glove2")) == 400
     assert len(make_scenario("glove2", frames=45)) == 45
 
 
+@pytest.mark.slow
 def test_frames_have_the_frame_model_types() -> None:
     seq = make_scenario("book", seed=1, frames=MIN_FRAMES)
     f = seq.frame(7)
@@ -105,6 +107,7 @@ def test_frame_index_out_of_range() -> None:
 # ------------------------------------------------------------------ determinism
 
 
+@pytest.mark.slow
 def test_same_seed_gives_the_same_bytes_in_any_render_order() -> None:
     a = make_scenario("note", seed=3, frames=40)
     b = make_scenario("note", seed=3, frames=40)
@@ -121,6 +124,7 @@ def test_same_seed_gives_the_same_bytes_in_any_render_order() -> None:
 SEEDED_EVENTS = ("note", "glove1", "glove2")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(SCENARIOS))
 def test_different_seeds_give_different_paths_textures_and_timings(name: str) -> None:
     seqs = [make_scenario(name, seed=s, frames=200) for s in (0, 1, 2)]  # construction only: no rendering
@@ -140,6 +144,7 @@ def test_different_seeds_give_different_paths_textures_and_timings(name: str) ->
         assert d.mean() > 20
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(SCENARIOS))
 def test_the_start_does_not_depend_on_the_length(name: str) -> None:
     """Trackers initialise on frame 0: a short test sequence starts exactly like the full one."""
@@ -149,6 +154,7 @@ def test_the_start_does_not_depend_on_the_length(name: str) -> None:
     assert short.render(0).depth_m.tobytes() == full.render(0).depth_m.tobytes()
 
 
+@pytest.mark.slow
 def test_cache_returns_the_frame_asked_for() -> None:
     seq = make_scenario("glove1", frames=MIN_FRAMES)
     d5 = seq.render(5).depth_m.copy()
@@ -164,6 +170,7 @@ def test_cache_returns_the_frame_asked_for() -> None:
 # ------------------------------------------------------------------ exact GT
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(SCENARIOS))
 def test_gt_box_is_the_rendered_outline_mask_bbox(name: str) -> None:
     """The GT rule: bbox (pixel-edge coordinates) of the pixels whose centre lies in the target's projected
@@ -196,6 +203,7 @@ def test_gt_box_is_the_rendered_outline_mask_bbox(name: str) -> None:
     assert checked >= 8 and unoccluded >= 8
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["note", "glove1", "glove2"])
 def test_absent_exactly_when_no_target_pixel_is_visible(name: str) -> None:
     seq = make_scenario(name, seed=2, frames=40)
@@ -209,6 +217,7 @@ def test_absent_exactly_when_no_target_pixel_is_visible(name: str) -> None:
             assert visible.any(), f"frame {i}: has a box but no visible target pixel"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["note", "glove1"])
 def test_occluded_flag_is_the_hidden_fraction_of_the_outline(name: str) -> None:
     seq = make_scenario(name, seed=0, frames=40)
@@ -237,6 +246,7 @@ def test_out_of_view_rule_is_the_inside_area_fraction() -> None:
 # ------------------------------------------------------------------ depth model
 
 
+@pytest.mark.slow
 def test_depth_outside_the_valid_range_reads_zero() -> None:
     # The scenes stay inside 0.5–4.5 m, so narrow the range to see both limits act.
     params = KinectParams(min_depth_m=1.6, max_depth_m=3.0)
@@ -253,6 +263,7 @@ def test_depth_outside_the_valid_range_reads_zero() -> None:
     assert f.depth_m[valid].min() >= 1.6 and f.depth_m[valid].max() <= 3.0
 
 
+@pytest.mark.slow
 def test_depth_is_disparity_quantised_and_its_noise_grows_with_z_squared() -> None:
     params = KinectParams()
     seq = make_scenario("book", seed=4, frames=MIN_FRAMES, kinect=params)
@@ -279,6 +290,7 @@ def _zero_fraction(depth: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> flo
     return float(np.mean(depth[np.ix_(rows, cols)] == 0))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("offset_m", [0.075, -0.075])
 def test_ir_shadow_lies_on_the_side_away_from_the_projector(offset_m: float) -> None:
     params = KinectParams(projector_offset_m=offset_m, edge_hole_probability=0.0)
@@ -306,6 +318,7 @@ def test_ir_shadow_lies_on_the_side_away_from_the_projector(offset_m: float) -> 
     assert np.mean(f.depth_m[rows, beyond] > 0) > 0.8
 
 
+@pytest.mark.slow
 def test_occluders_cast_shadows_too() -> None:
     seq = make_scenario("note", seed=0, frames=60)
     (first, last) = seq.scene.events["full occlusion"]
@@ -319,6 +332,7 @@ def test_occluders_cast_shadows_too() -> None:
     assert np.mean(f.depth_m[rows, np.minimum(right + 4, W - 1)] == 0) < 0.3  # right: at most edge holes
 
 
+@pytest.mark.slow
 def test_edge_holes_drop_about_the_set_fraction_on_the_lit_side() -> None:
     params = KinectParams(edge_hole_probability=0.5, edge_hole_width_px=2)
     seq = make_scenario("book", seed=0, frames=MIN_FRAMES, kinect=params)
@@ -334,6 +348,7 @@ def test_edge_holes_drop_about_the_set_fraction_on_the_lit_side() -> None:
     assert np.mean(far_inside == 0) < 0.02
 
 
+@pytest.mark.slow
 def test_motion_blur_smears_a_fast_target_along_its_motion() -> None:
     # Without sensor noise, so the comparison below is not swamped by it.
     sharp_p = KinectParams(exposure_fraction=0.0, colour_noise_sd=0.0)
@@ -363,6 +378,7 @@ def test_motion_blur_smears_a_fast_target_along_its_motion() -> None:
 # ------------------------------------------------------------------ scenario challenges
 
 
+@pytest.mark.slow
 def test_note_has_a_full_occlusion_and_fast_motion() -> None:
     seq = make_scenario("note", seed=5)
     absent = [g.state is GTState.ABSENT for g in seq.ground_truth]
@@ -374,6 +390,7 @@ def test_note_has_a_full_occlusion_and_fast_motion() -> None:
     assert np.nanmedian(speed) < 8.0  # fast at times, not all the time
 
 
+@pytest.mark.slow
 def test_glove1_has_partial_occlusions_and_never_leaves_view() -> None:
     seq = make_scenario("glove1", seed=3)
     occ = [f.occluded > 0 for f in seq.flags]
@@ -382,6 +399,7 @@ def test_glove1_has_partial_occlusions_and_never_leaves_view() -> None:
     assert not any(f.out_of_view for f in seq.flags)
 
 
+@pytest.mark.slow
 def test_glove2_leaves_the_view_and_comes_back() -> None:
     seq = make_scenario("glove2", seed=3)
     out = [f.out_of_view for f in seq.flags]
@@ -395,6 +413,7 @@ def test_glove2_leaves_the_view_and_comes_back() -> None:
     assert not any(f.occluded for f in seq.flags)
 
 
+@pytest.mark.slow
 def test_approach_depth_falls_and_the_box_grows_as_one_over_z() -> None:
     seq = make_scenario("approach", seed=2)
     z = np.array(seq.target_depth_m)
@@ -407,6 +426,7 @@ def test_approach_depth_falls_and_the_box_grows_as_one_over_z() -> None:
     assert np.std(k) / np.mean(k) < 0.06
 
 
+@pytest.mark.slow
 def test_book_stays_in_view_unoccluded_with_a_small_lighting_change() -> None:
     seq = make_scenario("book", seed=0)
     assert all(g.state is GTState.BOX for g in seq.ground_truth)
@@ -419,6 +439,7 @@ def test_book_stays_in_view_unoccluded_with_a_small_lighting_change() -> None:
 # ------------------------------------------------------------------ ctrack layout
 
 
+@pytest.mark.slow
 def test_write_scenario_round_trips_through_the_ctrack_reader(tmp_path) -> None:
     out = write_scenario("glove2", tmp_path / "g2", seed=1, frames=MIN_FRAMES)
     seq = make_scenario("glove2", seed=1, frames=MIN_FRAMES)

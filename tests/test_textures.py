@@ -60,6 +60,7 @@ def test_builtin_crops_keep_the_crop_contract() -> None:
         assert src.crop(np.random.default_rng(k), 1.0, (0.1, 0.2), 8.0, exclude=others)[1] == "stone"
 
 
+@pytest.mark.slow
 def test_builtin_is_the_default_and_scenes_are_deterministic(monkeypatch) -> None:
     monkeypatch.delenv(TEXTURES_ENV, raising=False)
     assert isinstance(texture_source(), BuiltinTextures)
@@ -81,6 +82,7 @@ def _photo_folder(root, rng: np.random.Generator):
     return root
 
 
+@pytest.mark.slow
 def test_photographs_from_any_folder(tmp_path) -> None:
     folder = _photo_folder(tmp_path / "photos", np.random.default_rng(1))
     src = TextureSource(folder)
@@ -104,6 +106,7 @@ def test_ctrack_textures_env_selects_photographs(tmp_path, monkeypatch) -> None:
         make_scenario("note", seed=0, frames=30)
 
 
+@pytest.mark.slow
 def test_synth_textures_flag(tmp_path, capsys, monkeypatch) -> None:
     monkeypatch.delenv(TEXTURES_ENV, raising=False)
     folder = _photo_folder(tmp_path / "photos", np.random.default_rng(3))

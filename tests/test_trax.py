@@ -56,6 +56,7 @@ def _trax_session(clip, tracker: str, seed: int, inits: dict[int, BoxXYWH], n: i
             proc.wait()
 
 
+@pytest.mark.slow
 def test_trax_boxes_equal_ctrack_track(tmp_path):
     clip = write_vot_clip(tmp_path / "clip", n_frames=10)
     seq = open_sequence(clip)

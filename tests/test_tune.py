@@ -64,6 +64,7 @@ def _numeric_ranges(path: Path) -> list[str]:
     return found
 
 
+@pytest.mark.slow
 def test_no_search_range_is_redeclared_outside_the_params():
     sources = sorted((ROOT / "app").rglob("*.py")) + sorted((ROOT / "sessions").rglob("*.py"))
     assert ROOT / "app" / "commands" / "tune.py" in sources

@@ -91,6 +91,7 @@ def _latest_change(base, params):
     return best
 
 
+@pytest.mark.slow
 def test_resumed_run_equals_full_rerun(seq):
     base_params = registry.get("rgbd").default_params()
     m = RunManager(seq, debounce_s=0.0, checkpoint_every=10)
@@ -109,6 +110,7 @@ def test_resumed_run_equals_full_rerun(seq):
     assert _summary(resumed) == _summary(full)
 
 
+@pytest.mark.slow
 def test_threshold_move_that_changes_nothing_reuses_the_whole_run(seq):
     p = registry.get("rgbd").default_params()
     m = RunManager(seq, debounce_s=0.0, checkpoint_every=10)

@@ -44,6 +44,7 @@ class ListSink:
         self.finished.append((run.generation, run.cancelled, run.error))
 
 
+@pytest.mark.slow
 def test_run_from_a_frame_covers_the_rest_and_is_stored(seq):
     sink = ListSink()
     m = RunManager(seq, debounce_s=0.0, progress_every_s=0.0, sink=sink)
@@ -63,6 +64,7 @@ def test_run_from_a_frame_covers_the_rest_and_is_stored(seq):
         m.close()
 
 
+@pytest.mark.slow
 def test_records_reach_the_store_in_batches_not_per_progress(seq):
     calls: list[int] = []
 
@@ -85,6 +87,7 @@ def test_records_reach_the_store_in_batches_not_per_progress(seq):
         m.close()
 
 
+@pytest.mark.slow
 def test_newer_request_cancels_the_running_one(seq):
     sink = ListSink()
     m = RunManager(seq, debounce_s=0.0, progress_every_s=0.0, sink=sink)
@@ -111,6 +114,7 @@ def test_newer_request_cancels_the_running_one(seq):
         m.close()
 
 
+@pytest.mark.slow
 def test_burst_of_requests_inside_the_debounce_window_runs_once(seq):
     m = RunManager(seq, debounce_s=0.5, progress_every_s=0.0)
     started: list[int] = []
@@ -129,6 +133,7 @@ def test_burst_of_requests_inside_the_debounce_window_runs_once(seq):
         m.close()
 
 
+@pytest.mark.slow
 def test_a_debounced_change_waits_for_the_values_to_rest_and_a_newer_one_cancels_the_run(seq):
     m = RunManager(seq, debounce_s=60.0, progress_every_s=0.0)
     try:
@@ -198,6 +203,7 @@ register(TrackerSpec("test-fails-on-third-step", "test only", _FailParams, _Fail
                      presets={"default": _FailParams()}))
 
 
+@pytest.mark.slow
 def test_a_failing_tracker_reports_an_error_and_the_worker_survives(seq):
     sink = ListSink()
     m = RunManager(seq, debounce_s=0.0, progress_every_s=0.0, sink=sink)

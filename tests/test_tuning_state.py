@@ -12,6 +12,8 @@ from app.web.context import AppContext, ServeConfig
 from sessions.store import RunStatus, Store
 from sessions.synthetic import write_scenario
 
+pytestmark = pytest.mark.slow  # left out of the quick loop (CONTRIBUTING: Running)
+
 N = 30
 
 

@@ -94,6 +94,7 @@ def _random_pixels(n: int = 5000, seed: int = 0) -> tuple[np.ndarray, np.ndarray
     return rng.integers(0, 256, (n, 3), dtype=np.uint8), rng.integers(1, 256, n, dtype=np.uint8)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind, count", [(FeatureSet.DEPTH, 8), (FeatureSet.RGBD, 60)])
 def test_candidates_are_distinct_functions(kind, count):
     features = candidate_features(kind)
@@ -106,6 +107,7 @@ def test_candidates_are_distinct_functions(kind, count):
         assert not _functionally_dependent(bins[i], bins[j]), (features[i].name, features[j].name)
 
 
+@pytest.mark.slow
 def test_dependence_check_catches_collins_set_on_replicated_depth():
     """Why the RGB-D set exists: Collins' 49 on a grey image copied into B, G, R collapse to ±k·D."""
     _, grey = _random_pixels()
@@ -599,6 +601,7 @@ def test_a_bounded_re_ranking_reads_a_sparse_grid_and_still_follows_the_target()
     assert sparse[0].detail.features[0] == dense.features[0]  # the same best feature from a 16× sparser grid
 
 
+@pytest.mark.slow
 def test_a_caller_that_skips_the_depth_histogram_gets_every_other_detail_unchanged():
     from sessions.synthetic import make_scenario
 

@@ -28,6 +28,7 @@ def book():
     return frames, seq.ground_truth
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("preset", ["default", "depth-only"])
 def test_benchmark_vrv_step_640x480(benchmark, book, preset):
     frames, gt = book
@@ -51,6 +52,7 @@ def test_benchmark_vrv_step_640x480(benchmark, book, preset):
     assert g.x <= cx <= g.x + g.w and g.y <= cy <= g.y + g.h
 
 
+@pytest.mark.slow
 def test_benchmark_full_frame_enhancement_reference(benchmark, book):
     frames, _ = book
     depth = frames[0][1]

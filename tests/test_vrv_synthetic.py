@@ -49,6 +49,7 @@ def _run_until(seq, stop: int, params: VRVParams) -> tuple[np.ndarray, np.ndarra
     return np.array(errors), np.array(inside)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", SEEDS)
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
 def test_follows_each_scenario_until_occluded(name, seed):

@@ -23,6 +23,8 @@ from sessions.store import RunStatus, Store
 from sessions.store.types import gt_of
 from sessions.synthetic import write_scenario
 
+pytestmark = pytest.mark.slow  # left out of the quick loop (CONTRIBUTING: Running)
+
 LENGTHS = {"short": (30, "note", 1), "mid": (36, "book", 2), "long": (42, "glove1", 3)}
 
 

@@ -153,6 +153,7 @@ def test_export_writes_file_and_returns_its_bytes(ctx, fmt):
             assert zf.read("exp-vot/occlusion.tag").decode().split() == ["0", "0", "0", "1", "0", "0"]
 
 
+@pytest.mark.slow
 def test_create_synthetic_and_demo(ctx):
     name = sessions_ui.create_synthetic(ctx, "", "glove1", 3, 30, "tab-1")
     assert name == "glove1-3"

@@ -88,6 +88,7 @@ def test_first_box_frame_follows_edits(store):
     assert gt.first_box_frame() == 4
 
 
+@pytest.mark.slow
 def test_server_start_marks_runs_of_a_dead_process_failed(store, tmp_path):
     from app.server import Server
     from app.web.context import ServeConfig

@@ -173,6 +173,7 @@ def _wait(pred, what: str, timeout_s: float = 10.0):
     return value
 
 
+@pytest.mark.slow
 def test_saved_indicator_says_not_saved_when_the_store_write_fails(panels, monkeypatch) -> None:
     from sessions.errors import StoreError
 
@@ -254,6 +255,7 @@ def test_a_step_starts_from_the_cursor_as_it_is_when_the_step_is_made(view: Clie
     assert view.index == N - 1
 
 
+@pytest.mark.slow
 def test_review_flags_show_in_the_status_line_until_confirmed(panels) -> None:
     from app.web.panels import ReviewPanel
 
@@ -443,6 +445,7 @@ def test_a_viewers_annotate_tab_shows_the_frame_it_follows(view) -> None:
         server.stop()
 
 
+@pytest.mark.slow
 def test_the_feedback_tab_has_each_measures_sliders_beside_its_plot_and_a_frame_marker(panels) -> None:
     # Issue #19, tuning layout: λ0/λ1 over d_CD, ε0 over d_D, δ0/δ1 over s_hist, γ in one fold, all in
     # the Feedback tab; a slider there changes the tuning state (so the Tune tab's widget follows), and
