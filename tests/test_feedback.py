@@ -244,6 +244,17 @@ def test_recovery_test():
     assert not recovery_evidence(Evidence(None, None, None, ct_score_ratio=0.5), p)
 
 
+def test_a_high_ct_score_away_from_the_targets_depth_is_no_recovery():
+    """recover_score_at_depth: the frozen classifier scoring an occluder well is not the target back."""
+    scored = Evidence(None, None, None, ct_score_ratio=1.5)
+    assert P.recover_score_at_depth
+    assert recovery_evidence(dataclasses.replace(scored, score_at_depth=True), P)
+    assert not recovery_evidence(dataclasses.replace(scored, score_at_depth=False), P)
+    assert recovery_evidence(dataclasses.replace(scored, score_at_depth=False),
+                             dataclasses.replace(P, recover_score_at_depth=False))
+    assert not registry.get("rgbd").preset("paper").feedback.recover_score_at_depth
+
+
 def test_recovery_by_depth_histogram_is_a_parameter_off_in_the_paper():
     depth_back = Evidence(80.0, 0.0, 0.0, depth_ratio=0.6, ct_score_ratio=-1.0, depth_match=True)
     assert recovery_evidence(depth_back, P)

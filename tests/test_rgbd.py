@@ -13,7 +13,7 @@ from sessions.frames import GTState
 from sessions.synthetic import make_scenario
 from tests.conftest import OTB_DIR
 from tracker import registry
-from tracker.feedback import FeedbackParams, FeedbackRecord, HistReference, Mode, Report
+from tracker.feedback import Event, FeedbackParams, FeedbackRecord, Mode, Report
 from tracker import target_depth as td
 from tracker.rgbd import RGBDParams, RGBDTracker, target_depth_hist
 from tracker.types import BoxXYWH, run_sequence
@@ -54,16 +54,28 @@ def note_run():
 def test_registered_with_default_and_paper_presets():
     spec = registry.get("rgbd")
     assert spec.uses_depth and spec.randomised
-    paper = spec.preset("paper")
-    assert isinstance(paper, RGBDParams)
-    assert paper.ct_kalman.ct.search_radius_px == 50.0
-    assert paper.ct_kalman.ct.n_features == 50 and paper.ct_kalman.ct.learning_rate == 0.85
-    fb = paper.feedback
-    assert not fb.scale_from_depth and not fb.score_failure and not fb.search_at_vrv
-    assert fb.hist_reference is HistReference.PREVIOUS and fb.reinit_hold_frames == 10
-    # The paper reports the target absent from the failure on.
-    assert fb.coast_frames == 0 and not fb.report_recovering
-    assert spec.default_params().feedback.scale_from_depth
+    assert isinstance(spec.preset("paper"), RGBDParams) and spec.preset("paper") != spec.default_params()
+
+
+@pytest.fixture(scope="module")
+def note_paper_run():
+    return _run("note", 160, params=registry.get("rgbd").preset("paper"))
+
+
+def test_the_paper_preset_behaves_as_the_paper(note_paper_run):
+    """What the paper's tracker does, from its records: a fixed box, γ0 = 50 px on agreeing frames, the
+    target absent from the failure until the trackers agree again, and no recovery attempt for 10 frames."""
+    _, records = note_paper_run
+    details = [r.detail for r in records[1:]]
+    assert {d.box_wh for d in details} == {details[0].box_wh} and {d.scale for d in details} == {1.0}
+    steady = [d for d in details if d.prev_row_id == 1 and d.prev_mode is Mode.TRACKING]
+    assert steady and {d.radius_px for d in steady} == {50.0}
+    lost = [(r, r.detail) for r in records[1:] if r.detail.mode is not Mode.TRACKING]
+    assert lost, "the note's occlusion fails the paper's tracker too"
+    assert all(r.box_xywh is None and d.report is Report.ABSENT and not d.classifier_updated for r, d in lost)
+    # The failure frame, then the 10-frame hold (the paper: "terminate for 10 frames") with no recovery test.
+    assert all(d.event is (Event.FAILURE if d.frames_since_failure == 0 else Event.HOLDING)
+               for _, d in lost if d.frames_since_failure <= 9)
 
 
 def test_needs_depth_and_init():
@@ -431,3 +443,26 @@ def test_box_readings_of_a_large_box_are_a_bounded_regular_sample():
                                target_depth_hist(depth, box, 1.0, 10, 0.1), atol=0.01)
     small = BoxXYWH(50, 40, 80, 100)  # under the bound: every reading, exactly
     np.testing.assert_array_equal(box_readings(depth, small, max_readings=10000), box_readings(depth, small))
+
+
+def test_a_surface_at_the_targets_depth_that_does_not_look_like_it_is_no_recovery():
+    """recover_depth_min_score: a distractor a few cm behind the target's depth has its depth profile;
+    the frozen classifier, not the depth, tells the two apart."""
+    from tracker.ct import GreyFrame
+
+    def back_at(tracker, colour, depth, places):
+        grey = GreyFrame(colour, tracker.params.ct_kalman.ct.grey)
+        return tracker._depth_back_at(tracker.state, grey, depth, places)
+
+    for floor, expect_distractor in ((-100.0, True), (0.0, False)):
+        tracker, colour, depth = _scene_tracker(recover_depth_min_score=floor)
+        scene, look = depth.copy(), colour.copy()
+        scene[40:80, 60:100] = 3.0  # the target gone ...
+        scene[100:140, 160:200] = 1.55  # ... and another flat surface 5 cm behind where it was
+        look[100:140, 160:200] = 255 - colour[40:80, 60:100]  # with another look
+        found = back_at(tracker, look, scene, [(180.0, 120.0)])
+        assert (found == (180.0, 120.0)) is expect_distractor
+        # The target itself, moved there, is found with the gate on too.
+        look[100:140, 160:200] = colour[40:80, 60:100]
+        assert back_at(tracker, look, scene, [(180.0, 120.0)]) == (180.0, 120.0)
+

@@ -149,7 +149,7 @@ def quantise_masked(depth_m: np.ndarray, near_m: float, far_m: float) -> tuple[n
     check_depth(depth_m)
     _check_range(near_m, far_m)
     depth32 = depth_m if depth_m.dtype == np.float32 else depth_m.astype(np.float32)
-    mask = cv2.compare(depth32, 0.0, cv2.CMP_GT)  # NaN compares False, so it is "no reading" too
+    mask = cv2.compare(depth32, 0.0, cv2.CMP_GT)  # type: ignore[call-overload]  # NaN compares False: "no reading" too
     scale = 255.0 / (far_m - near_m)
     # g = scale·(far − d). Clipping d at far first keeps the argument ≥ 0, so convertScaleAbs's |·| is a
     # no-op and its saturation does the clip at 255 for d < near.
@@ -172,7 +172,7 @@ def fine_levels_masked(
     if not 2 <= levels <= 65536:
         raise ValueError(f"levels: expected 2..65536, got {levels}")
     depth32 = depth_m if depth_m.dtype == np.float32 else depth_m.astype(np.float32)
-    mask = cv2.compare(depth32, 0.0, cv2.CMP_GT)  # NaN compares False, so it is "no reading" too
+    mask = cv2.compare(depth32, 0.0, cv2.CMP_GT)  # type: ignore[call-overload]  # NaN compares False: "no reading" too
     lv = np.float32(far_m) - cv2.min(depth32, float(far_m))  # ≥ 0 m
     lv *= np.float32((levels - 1) / (far_m - near_m))
     np.clip(lv, 0.0, levels - 1.0, out=lv)
@@ -296,7 +296,7 @@ def _near(v: np.float32, z32: np.float32, gate: float) -> bool:
 
 
 def _step(v: np.float32, up: bool) -> np.float32:
-    return np.nextafter(v, np.float32(np.inf if up else -np.inf))
+    return np.float32(np.nextafter(v, np.float32(np.inf if up else -np.inf)))
 
 
 def gate_bounds(z_m: float, gate_m: float) -> tuple[float, float]:
@@ -325,7 +325,9 @@ def gate_bounds(z_m: float, gate_m: float) -> tuple[float, float]:
 def within_gate(depth_m: np.ndarray, z_m: float, gate_m: float) -> np.ndarray:
     """uint8 0/1 mask of ``np.abs(depth_m − np.float32(z_m)) < gate_m`` for a float32 depth image,
     computed with one ``cv2.inRange`` over :func:`gate_bounds` (the same pixels; 3× cheaper on a frame)."""
-    return cv2.bitwise_and(cv2.inRange(depth_m, *gate_bounds(z_m, gate_m)), 1)
+    in_range = cv2.inRange(depth_m, *gate_bounds(z_m, gate_m))
+    mask: np.ndarray = cv2.bitwise_and(in_range, 1)  # type: ignore[call-overload]
+    return mask
 
 
 def median_valid_depth(depth_m: np.ndarray) -> float | None:

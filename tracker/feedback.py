@@ -101,6 +101,8 @@ class Evidence:
     """A candidate position's depth histogram matches the pre-loss one (``recover_by_depth`` only)."""
     surface_lost: bool = False
     """VR-V left the target's depth and CT's box does not hold it either (``vrv_surface_check``)."""
+    score_at_depth: bool | None = None
+    """CT's best candidate box holds the target's depth (``recover_score_at_depth``, recovery test only)."""
 
 
 def _band(value: float | None, bounds: tuple[float, ...]) -> int:
@@ -386,6 +388,9 @@ def recovery_evidence(evidence: Evidence, params: FeedbackParams) -> bool:
     agree = trackers_agree(evidence.d_cd_px, params)
     depth_ok = evidence.depth_ratio is None or abs(evidence.depth_ratio - 1.0) < params.recover_depth_tol
     score_back = evidence.ct_score_ratio is not None and evidence.ct_score_ratio >= params.recover_score_ratio
+    # A high score on a surface nearer or farther than the target (an occluder the classifier never
+    # learnt, but which happens to score well) is no recovery: the appearance must be at the target's depth.
+    score_back = score_back and not (params.recover_score_at_depth and evidence.score_at_depth is False)
     depth_back = params.recover_by_depth and bool(evidence.depth_match)
     return (agree and depth_ok) or score_back or depth_back
 

@@ -95,6 +95,11 @@ class FeedbackParams:
         doc="CT-score recovery: best score ≥ this × the target's reference score. Smaller: recovers sooner, "
         "more often wrongly.",
     )
+    recover_score_at_depth: bool = param(
+        True, group="lost",
+        doc="Beyond the paper: the CT-score recovery passes only if that box holds the target's depth "
+        "(recover_fill_min of it within depth_gate_m): a well-scoring occluder is not the target.",
+    )
     recover_by_depth: bool = param(
         True, group="lost",
         doc="Beyond the paper: recovery also passes where a box's depth profile matches the model of steady "
@@ -134,6 +139,11 @@ class FeedbackParams:
         0.2, unit="", lo=0.0, hi=1.0, step=0.01, symbol="", group="lost",
         doc="Largest Bhattacharyya distance to the pre-loss profile model that counts as the target's depth "
         "being back.",
+    )
+    recover_depth_min_score: float = param(
+        0.5, unit="", lo=-100.0, hi=1.0, step=0.05, symbol="", group="lost",
+        doc="With recover_by_depth: a depth-profile match counts only where CT's frozen classifier scores at "
+        "least this × its reference score. -100: depth alone (off). Larger: fewer similar-depth distractors.",
     )
     score_reference_rate: float = param(
         0.1, unit="", lo=0.0, hi=1.0, step=0.01, symbol="", group="lost",

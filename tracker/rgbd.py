@@ -263,12 +263,15 @@ class RGBDTracker(Tracker):
             vdet = dataclasses.replace(vdet, position_xy=ct_meas, target_depth_m=s.depth_smooth)
         # The target's depth histogram where CT found it (before the correction moves the box).
         hist = td.s_hist_hist(depth_m, self._box_at(ct_meas), s.depth_smooth, fb)
-        depth_back = self._depth_back_at(s, depth_m, [ct_meas, vdet.position_xy, *dense_xys]) if testing else None
+        depth_back = self._depth_back_at(s, grey, depth_m, [ct_meas, vdet.position_xy, *dense_xys]) if testing else None
         evidence = self._evidence(
             s, ct_meas, score, vdet, hist,
             # surface False: neither tracker is on the target's surface, an occluder has taken both boxes.
             depth_match=None if not lost else depth_back is not None, surface_lost=surface is False,
         )
+        if lost and fb.recover_score_at_depth and not holding(s.machine, fb):
+            at_depth = td.fill(depth_m, self._box_at(ct_meas), s.depth_smooth, fb) >= fb.recover_fill_min
+            evidence = dataclasses.replace(evidence, score_at_depth=at_depth)
         return Measured(
             grey=grey, cdet=cdet, vdet=vdet, ct_meas=ct_meas, ct_xy=ct_xy, score=score, vrv_rejected_xy=vrv_rejected,
             hist=hist, evidence_xy=depth_back if depth_back is not None else ct_meas, evidence=evidence,
@@ -317,10 +320,11 @@ class RGBDTracker(Tracker):
             return None
         return td.fill(depth_m, self._box_at(ct_meas), z, fb) >= fb.vrv_surface_fill
 
-    def _depth_back_at(self, s: FusionState, depth_m: np.ndarray, places: list[XY | None]) -> XY | None:
+    def _depth_back_at(self, s: FusionState, grey: Grey, depth_m: np.ndarray, places: list[XY | None]) -> XY | None:
         """While lost (``recover_by_depth``): of ``places`` (CT's detection, VR-V's position, the densest
         target-depth boxes), the one whose depth profile is nearest the pre-loss model, if within
-        ``recover_hist_max``; else None."""
+        ``recover_hist_max`` and the appearance there does not contradict it (``recover_depth_min_score``);
+        else None."""
         if s.good_hist is None:
             return None
         fb = self.params.feedback
@@ -328,13 +332,23 @@ class RGBDTracker(Tracker):
         for xy in places:
             if xy is None:
                 continue
-            h = td.profile(depth_m, self._box_at(xy), s.depth_smooth, fb)
+            box = self._box_at(xy)
+            h = td.profile(depth_m, box, s.depth_smooth, fb)
             if h is None:
                 continue
             d = td.bhattacharyya(s.good_hist, h)
-            if d < best_d:
+            if d < best_d and self._looks_like_target(s, grey, box):
                 best, best_d = xy, d
         return best
+
+    def _looks_like_target(self, s: FusionState, grey: Grey, box: BoxXYWH) -> bool:
+        """``recover_depth_min_score``: the frozen classifier's response at ``box`` is at least that × its
+        reference. A surface a few centimetres from the target's depth (a distractor beside or behind
+        it) has the target's depth profile; only appearance tells them apart."""
+        floor = self.params.feedback.recover_depth_min_score
+        if floor <= _MIN_SCORE_OFF or s.ref_score is None or s.ref_score <= 0:
+            return True
+        return self._score_at(grey, box) >= floor * s.ref_score
 
     def _evidence(
         self, s: FusionState, ct_meas: XY, score: float, vdet: VRVDetail, hist: np.ndarray | None,
@@ -569,6 +583,7 @@ class RGBDTracker(Tracker):
 
 
 _MIN_SIDE_PX = 5.0  # CT's smallest feature layout (CompressiveTracker.resize)
+_MIN_SCORE_OFF = -100.0  # recover_depth_min_score at the bottom of its range: depth alone
 
 _PAPER = RGBDParams(
     ct_kalman=CTKalmanParams(
@@ -583,6 +598,8 @@ _PAPER = RGBDParams(
         recover_depth_tol=1.0,  # the paper's recovery is "the trackers agree", with no depth check
         recover_by_depth=False,
         recover_depth_search=False,
+        recover_score_at_depth=False,
+        recover_depth_min_score=-100.0,
         score_failure=False,
         search_at_vrv=False,
         ct_reset_frames=0,

@@ -162,7 +162,7 @@ def candidate_features(kind: FeatureSet) -> tuple[Feature, ...]:
     if kind is FeatureSet.DEPTH:
         return depth
     mixed = tuple(
-        _linear_feature((k, *colour))
+        _linear_feature((k, colour[0], colour[1], colour[2]))
         for k in (1, 2)
         for colour in itertools.product((-1, 0, 1), repeat=3)
         if any(colour)
@@ -451,12 +451,14 @@ def smoothing_matrix(bins: int, sigma_bins: float) -> np.ndarray:
         return np.eye(bins)
     centres = np.arange(bins, dtype=np.float64)
     s = np.exp(-0.5 * ((centres[None, :] - centres[:, None]) / sigma_bins) ** 2)
-    return s / s.sum(axis=1, keepdims=True)
+    out: np.ndarray = s / s.sum(axis=1, keepdims=True)
+    return out
 
 
 def log_likelihood(p: np.ndarray, q: np.ndarray, delta: float) -> np.ndarray:
     """L(i) = log(max(p(i), δ) / max(q(i), δ)), per row."""
-    return np.log(np.maximum(p, delta) / np.maximum(q, delta))
+    out: np.ndarray = np.log(np.maximum(p, delta) / np.maximum(q, delta))
+    return out
 
 
 def variance_ratio(p: np.ndarray, q: np.ndarray, delta: float, variance_floor: float) -> np.ndarray:
@@ -464,9 +466,11 @@ def variance_ratio(p: np.ndarray, q: np.ndarray, delta: float, variance_floor: f
     ll = log_likelihood(p, q, delta)
 
     def var(a: np.ndarray) -> np.ndarray:
-        return (a * ll * ll).sum(axis=1) - (a * ll).sum(axis=1) ** 2
+        out: np.ndarray = (a * ll * ll).sum(axis=1) - (a * ll).sum(axis=1) ** 2
+        return out
 
-    return var((p + q) / 2.0) / (var(p) + var(q) + variance_floor)
+    ratio: np.ndarray = var((p + q) / 2.0) / (var(p) + var(q) + variance_floor)
+    return ratio
 
 
 def rank_features(p: np.ndarray, q: np.ndarray, params: VRVParams) -> tuple[np.ndarray, np.ndarray]:
@@ -746,7 +750,8 @@ class VRVTracker(Tracker):
         n_valid = 0
         if box_depth.size and not self.report_depth_hist:
             d32 = box_depth if box_depth.dtype == np.float32 else box_depth.astype(np.float32)
-            n_valid = cv2.countNonZero(cv2.compare(d32, 0.0, cv2.CMP_GT))  # quantise_masked's mask, alone
+            valid = cv2.compare(d32, 0.0, cv2.CMP_GT)  # type: ignore[call-overload]  # quantise_masked's mask, alone
+            n_valid = cv2.countNonZero(valid)
         elif box_depth.size:  # the centre is kept in the image, but a 1-px sliver can round away
             inverted, mask = quantise_masked(box_depth, *self._range)
             n_valid = cv2.countNonZero(mask)
