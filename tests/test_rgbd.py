@@ -62,6 +62,7 @@ def note_paper_run():
     return _run("note", 160, params=registry.get("rgbd").preset("paper"))
 
 
+@pytest.mark.slow
 def test_the_paper_preset_behaves_as_the_paper(note_paper_run):
     """What the paper's tracker does, from its records: a fixed box, γ0 = 50 px on agreeing frames, the
     target absent from the failure until the trackers agree again, and no recovery attempt for 10 frames."""

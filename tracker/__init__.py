@@ -6,7 +6,8 @@ This package imports only numpy, OpenCV, filterpy and numba (CT's kernels) and n
 a UI or storage. Where things are:
 
 * the trackers: ``ct``, ``ct_kalman``, ``vrv``, ``mil``, ``static``, and ``rgbd`` (the paper's
-  composition; its per-frame step is ``RGBDTracker.step``: measure → decide → apply);
+  composition; its per-frame step is ``RGBDTracker.step``: measure → decide → apply; the state it carries,
+  one frame's measurements and the record: ``rgbd_state``);
 * CT's Kalman filter of the box centre (the paper's eqs. 3–13): ``kalman``;
 * Table 1, its measures and bands, and the state machine, as pure functions: ``feedback``, over the
   parameters it declares in ``feedback_params``;

@@ -1,7 +1,8 @@
 """``rgbd``: the paper's RGB-D tracker — improved CT on colour and VR-V on depth, fused by Table 1.
 
 Pan, Shi, Guo, Sensors 2015, Section 3 (Figure 4). :meth:`RGBDTracker.step` is one frame as three
-stages over a :class:`FusionState` that is replaced, never mutated:
+stages over a :class:`FusionState` (:mod:`tracker.rgbd_state`: the state, measurement and record types) that is
+replaced, never mutated:
 
 1. **measure** (:meth:`RGBDTracker._measure`): CT (``ct-kalman``) runs with the controls the previous
    frame's decision chose — sampling radius γ, Kalman noise multipliers α, β, candidate count — and
@@ -40,6 +41,11 @@ docs in :class:`tracker.feedback.FeedbackParams` say what each does):
   profile at CT's detection, at VR-V's position and at the densest target-depth boxes is compared
   with a model of steady pre-loss frames, and the frozen classifier also searches those boxes: the
   classifier alone may score the reappeared target as background while VR-V follows the occluder.
+* **Recovery needs depth and appearance together** (``recover_score_at_depth``, ``recover_depth_min_score``):
+  the CT-score recovery passes only where CT's box holds the target's depth (an occluder the frozen
+  classifier happens to score well is not the target), and a depth-profile match only where the
+  classifier does not contradict it (a surface a few cm from the target's depth — a distractor, a holder —
+  has its profile; only appearance tells them apart).
 * **What a lost frame reports** (``coast_frames``, ``report_recovering``,
   :class:`tracker.feedback.Report`): the last well-tracked box while the target's depth is still in
   it, and the tentative box while recovering; only confirmation re-initialises the trackers.
@@ -52,9 +58,7 @@ come from the sweeps in docs/experiments.md. The result's ``detail`` is a
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, replace
-from typing import TypeVar
 
 import numpy as np
 
@@ -69,7 +73,6 @@ from tracker.feedback import (
     Event,
     Evidence,
     FeedbackParams,
-    FeedbackRecord,
     HistReference,
     MachineState,
     Mode,
@@ -79,19 +82,12 @@ from tracker.feedback import (
 )
 from tracker.params import param, validate
 from tracker.registry import TrackerSpec, register
+from tracker.rgbd_state import START, XY, Applied, FusionState, Measured, dist, ema, feedback_record
 from tracker.target_depth import box_readings, target_depth_hist
 from tracker.types import BoxXYWH, StepResult, Tracker
 from tracker.vrv import FeatureSet, VRVDetail, VRVParams, VRVTracker
 
 __all__ = ["FusionState", "Measured", "RGBDParams", "RGBDTracker", "box_readings", "target_depth_hist"]
-
-T = TypeVar("T")
-XY = tuple[float, float]
-
-# Before the first decision: Table 1's row 1 (base radius and noise, update, report).
-_START = Actions(radius_factor=1.0, candidates_factor=1.0, alpha_factor=1.0, beta_factor=1.0,
-                 update_classifier=True, reset_vrv=False, reinitialise=False, report_target=True)
-
 
 @dataclass(frozen=True)
 class RGBDParams:
@@ -113,80 +109,6 @@ class RGBDParams:
 
     def __post_init__(self) -> None:
         validate(self)
-
-
-@dataclass(frozen=True, eq=False)
-class FusionState:
-    """What the composed tracker carries from one frame to the next; each frame replaces it."""
-
-    machine: MachineState
-    actions: Actions
-    """The previous frame's decision: this frame's CT controls."""
-    prev_row: int | None
-    prev_vrv_xy: XY | None
-    """I_D(n): where VR-V was (or was reset to) on the previous frame."""
-    last_good_xy: XY
-    """Where the target was last tracked well: the lost search's centre, the coasting box."""
-    ct_far_streak: int
-    """Consecutive row-3 frames (``ct_reset_frames``)."""
-    ref_score: float | None
-    """CT's reference score: its response at the initial box, refined over row-1 frames."""
-    ref_hist: np.ndarray | None
-    """What s_hist compares the frame's histogram with (frame n, or a model: ``hist_reference``)."""
-    good_hist: np.ndarray | None
-    """Running model of the depth profiles of steady frames: the depth recovery's reference."""
-    depth0: float | None
-    """Target depth at init: the scale's reference."""
-    depth_smooth: float | None
-    """Smoothed target depth (trusted frames only)."""
-    depth_at_loss: float | None
-    scale: float
-    """Box size / the initial box size, as last applied."""
-
-
-@dataclass(frozen=True, eq=False)
-class Measured:
-    """One frame's measurements, after both trackers and the probes ran: the decision's input."""
-
-    grey: Grey
-    cdet: CTDetail
-    vdet: VRVDetail
-    """VR-V's result; after a surface-check reset, its position and depth are I_C(n+1) and the target's."""
-    ct_meas: XY
-    """I_C(n+1): CT's best candidate, including the probes' better ones."""
-    ct_xy: XY
-    """CT's Kalman-corrected centre."""
-    score: float
-    vrv_rejected_xy: XY | None
-    """VR-V's own centre when the surface check rejected it."""
-    hist: np.ndarray | None
-    """The target's depth histogram at I_C(n+1)."""
-    evidence_xy: XY
-    """Where a recovery re-initialises and a tentative box is reported."""
-    evidence: Evidence
-
-
-@dataclass(frozen=True)
-class _Applied:
-    """What applying the decision did, for the record."""
-
-    box: BoxXYWH
-    ct_xy: XY
-    vrv_reset: bool
-    vrv_next: XY | None
-    updated: bool = False
-    ct_reset: bool = False
-
-
-def _dist(a: XY | None, b: XY | None) -> float | None:
-    if a is None or b is None:
-        return None
-    return math.hypot(a[0] - b[0], a[1] - b[1])
-
-
-def _ema(old: T | None, new: T, rate: float) -> T:
-    """Exponential moving average (floats or histograms); the first value starts it."""
-    return new if old is None else (1.0 - rate) * old + rate * new  # type: ignore[operator, return-value]
 
 
 class RGBDTracker(Tracker):
@@ -219,7 +141,7 @@ class RGBDTracker(Tracker):
         fb = self.params.feedback
         ref_hist, good_hist = td.s_hist_hist(depth_m, box, z, fb), td.profile(depth_m, box, z, fb)
         self._state = FusionState(
-            machine=MachineState(), actions=_START, prev_row=None, prev_vrv_xy=box.centre,
+            machine=MachineState(), actions=START, prev_row=None, prev_vrv_xy=box.centre,
             last_good_xy=box.centre, ct_far_streak=0,
             ref_score=self._score_at(GreyFrame(colour_bgr, self.params.ct_kalman.ct.grey), box),
             ref_hist=ref_hist, good_hist=good_hist, depth0=z, depth_smooth=z, depth_at_loss=z, scale=1.0,
@@ -286,7 +208,7 @@ class RGBDTracker(Tracker):
         fb = self.params.feedback
         ct_meas, ct_xy, score = cdet.measured_xy, cdet.corrected_xy, float(cdet.best_score)
         vrv_xy = vdet.position_xy
-        disagree = (d := _dist(ct_meas, vrv_xy)) is not None and d >= fb.search_at_vrv_px
+        disagree = (d := dist(ct_meas, vrv_xy)) is not None and d >= fb.search_at_vrv_px
         # Lost with VR-V on a nearer surface: it follows the occluder, and the classifier around it
         # would score the occluder.
         on_occluder = lost and fb.vrv_surface_check and td.nearer_than_target(vdet.target_depth_m, s.depth_smooth, fb)
@@ -361,8 +283,8 @@ class RGBDTracker(Tracker):
         depth_now = vdet.target_depth_m
         depth_ratio = depth_now / s.depth_at_loss if depth_now is not None and s.depth_at_loss else None
         return Evidence(
-            d_cd_px=_dist(ct_meas, vrv_xy),
-            d_d_px=_dist(vrv_xy, s.prev_vrv_xy),
+            d_cd_px=dist(ct_meas, vrv_xy),
+            d_d_px=dist(vrv_xy, s.prev_vrv_xy),
             s_hist=s_hist,
             depth_ratio=depth_ratio,
             ct_score_ratio=ratio,
@@ -376,7 +298,7 @@ class RGBDTracker(Tracker):
     ) -> tuple[FusionState, StepResult]:
         """Carry out the decision on CT and VR-V; the next state and the frame's result."""
         fb = self.params.feedback
-        a = _Applied(box=self._box_at(m.ct_xy), ct_xy=m.ct_xy, vrv_reset=m.vrv_rejected_xy is not None,
+        a = Applied(box=self._box_at(m.ct_xy), ct_xy=m.ct_xy, vrv_reset=m.vrv_rejected_xy is not None,
                      vrv_next=m.vdet.position_xy)
         tracking = d.state.mode is Mode.TRACKING
         if d.event is Event.FAILURE:
@@ -394,7 +316,8 @@ class RGBDTracker(Tracker):
             s = self._apply_scale(s)
         s = replace(s, ref_hist=self._next_ref_hist(s, m, d, a.updated))
         report, out = self._report(s, d, depth_m, a.box, m.evidence_xy)
-        record = self._record(s, m, d, a, report)
+        next_radius_px = self.params.ct_kalman.ct.search_radius_px * d.actions.radius_factor
+        record = feedback_record(s, m, d, a, report, next_radius_px)
         s = replace(s, machine=d.state, actions=d.actions, prev_row=d.row.row_id, prev_vrv_xy=a.vrv_next)
         return s, StepResult(out, m.score, record)
 
@@ -404,7 +327,7 @@ class RGBDTracker(Tracker):
         self.ct.reset_kalman(s.last_good_xy)
         return replace(s, depth_at_loss=s.depth_smooth)
 
-    def _reinitialise(self, s: FusionState, m: Measured, a: _Applied) -> tuple[FusionState, _Applied]:
+    def _reinitialise(self, s: FusionState, m: Measured, a: Applied) -> tuple[FusionState, Applied]:
         """Recovery confirmed: re-learn CT and reset VR-V at CT's detection (the frozen classifier found
         the target, or both trackers agree on it), or where the target's depth is back."""
         box = self._box_at(m.evidence_xy)
@@ -417,8 +340,8 @@ class RGBDTracker(Tracker):
                 replace(a, box=box, vrv_reset=True, vrv_next=box.centre))
 
     def _track(
-        self, s: FusionState, m: Measured, d: Decision, depth_m: np.ndarray, a: _Applied,
-    ) -> tuple[FusionState, _Applied]:
+        self, s: FusionState, m: Measured, d: Decision, depth_m: np.ndarray, a: Applied,
+    ) -> tuple[FusionState, Applied]:
         """Tracking: the row's actions — fuse VR-V, update the classifier, reset VR-V — and CT's drift check."""
         fb = self.params.feedback
         vrv_xy = m.vdet.position_xy
@@ -434,8 +357,8 @@ class RGBDTracker(Tracker):
         return self._correct_ct_drift(s, m, d, a)
 
     def _learn(
-        self, s: FusionState, m: Measured, d: Decision, depth_m: np.ndarray, a: _Applied,
-    ) -> tuple[FusionState, _Applied]:
+        self, s: FusionState, m: Measured, d: Decision, depth_m: np.ndarray, a: Applied,
+    ) -> tuple[FusionState, Applied]:
         """An update row: CT's classifier learns the box, and the frame feeds the trusted-frame models."""
         fb = self.params.feedback
         self.ct.core.update(m.grey, a.box)
@@ -446,17 +369,17 @@ class RGBDTracker(Tracker):
         if m.hist is not None and d.cell.sh == 0:
             profile = td.profile(depth_m, a.box, s.depth_smooth, fb)
             if profile is not None:
-                s = replace(s, good_hist=_ema(s.good_hist, profile, fb.hist_model_rate))
+                s = replace(s, good_hist=ema(s.good_hist, profile, fb.hist_model_rate))
         # Only frames the table trusts feed the depth, and only a plausible step of it: an occluder's
         # (or, as the target leaves, the background's) depth would resize the box.
         depth_now = m.vdet.target_depth_m
         if depth_now is not None and (s.depth_smooth is None or abs(depth_now - s.depth_smooth) < fb.depth_gate_m):
-            s = replace(s, depth_smooth=_ema(s.depth_smooth, depth_now, fb.scale_smoothing))
+            s = replace(s, depth_smooth=ema(s.depth_smooth, depth_now, fb.scale_smoothing))
         if d.row.row_id == ROW_STEADY.row_id:
-            s = replace(s, ref_score=_ema(s.ref_score, m.score, fb.score_reference_rate))
+            s = replace(s, ref_score=ema(s.ref_score, m.score, fb.score_reference_rate))
         return s, replace(a, updated=True)
 
-    def _correct_ct_drift(self, s: FusionState, m: Measured, d: Decision, a: _Applied) -> tuple[FusionState, _Applied]:
+    def _correct_ct_drift(self, s: FusionState, m: Measured, d: Decision, a: Applied) -> tuple[FusionState, Applied]:
         """The mirror of rows 4/5 (``ct_reset_frames``): VR-V steady on a steady depth histogram while
         CT stays far away (row 3) frame after frame means CT has drifted; re-learn it where VR-V is."""
         fb = self.params.feedback
@@ -494,7 +417,7 @@ class RGBDTracker(Tracker):
         if fb.hist_reference is HistReference.PREVIOUS or s.ref_hist is None or d.actions.reinitialise:
             return m.hist
         if updated:
-            return _ema(s.ref_hist, m.hist, fb.hist_model_rate)
+            return ema(s.ref_hist, m.hist, fb.hist_model_rate)
         return s.ref_hist
 
     def _report(
@@ -512,44 +435,6 @@ class RGBDTracker(Tracker):
         if d.state.mode is Mode.RECOVERING and fb.report_recovering:
             return Report.TENTATIVE, self._box_at(evidence_xy)
         return Report.ABSENT, None
-
-    def _record(self, s: FusionState, m: Measured, d: Decision, a: _Applied, report: Report) -> FeedbackRecord:
-        """The frame's :class:`FeedbackRecord` (``s``: the state before the frame, with this frame's scale)."""
-        ev, cdet = m.evidence, m.cdet
-        return FeedbackRecord(
-            ct_measured_xy=m.ct_meas,
-            ct_xy=a.ct_xy,
-            vrv_xy=m.vdet.position_xy,
-            vrv_prev_xy=s.prev_vrv_xy,
-            d_cd_px=ev.d_cd_px,
-            d_d_px=ev.d_d_px,
-            s_hist=ev.s_hist,
-            target_depth_m=m.vdet.target_depth_m,
-            depth_ratio=ev.depth_ratio,
-            ct_best_score=m.score,
-            ct_score_ratio=ev.ct_score_ratio,
-            cell=(d.cell.cd, d.cell.dd, d.cell.sh),
-            row_id=d.row.row_id,
-            row_source=d.row.source,
-            prev_row_id=s.prev_row,
-            mode=d.state.mode,
-            prev_mode=s.machine.mode,
-            event=d.event,
-            radius_px=float(cdet.radius_px),
-            alpha=float(cdet.alpha),
-            beta=float(cdet.beta),
-            n_candidates=int(cdet.n_candidates),
-            classifier_updated=a.updated,
-            vrv_reset=a.vrv_reset,
-            ct_reset=a.ct_reset,
-            reinitialised=d.actions.reinitialise,
-            next_radius_px=self.params.ct_kalman.ct.search_radius_px * d.actions.radius_factor,
-            box_wh=(float(a.box.w), float(a.box.h)),
-            scale=s.scale,
-            frames_since_failure=d.state.frames_since_failure,
-            report=report,
-            vrv_rejected_xy=m.vrv_rejected_xy,
-        )
 
     # --- helpers ----------------------------------------------------------------------------------
     def _controls(self, actions: Actions) -> CTControls:
