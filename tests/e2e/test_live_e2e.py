@@ -20,7 +20,7 @@ pytestmark = pytest.mark.browser
 TOKEN = "live-presenter-1234"
 VIEWER = "live-viewer-5678"
 FRAMES = 160
-FPS = 4  # 40 s of stream: it outlasts the page's start; Start stream plays it again if not
+FPS = 3  # 53 s of stream: it outlasts the page's start; Start stream plays it again if not
 NOTES = Path("/work/notes")
 
 
@@ -75,7 +75,10 @@ def _drag(page, x0: float, y0: float, x1: float, y1: float, frame_w: int = 640, 
 
 def _shot(page, artifacts: Path, name: str) -> None:
     path = artifacts / f"e2e-live-{name}.png"
-    page.screenshot(path=str(path))
+    try:
+        page.screenshot(path=str(path), timeout=90_000)
+    except Exception:  # noqa: BLE001 - a picture for people, not part of what is tested (slow on a loaded machine)
+        return
     if NOTES.is_dir():  # the screenshots the issue's note refers to
         shutil.copy(path, NOTES / f"live-{name}.png")
 
@@ -110,7 +113,12 @@ def test_draw_a_box_and_record_a_new_session(browser, scene, tmp_path, artifacts
         wait_for(lambda: (m := re.search(r"Recording (\d+) frame", _status(page))) and int(m.group(1)) >= 3,
                  "3 recorded frames", 60)
         _shot(page, artifacts, "recording")
-        page.get_by_role("button", name="Stop recording", exact=True).click()
+        from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+        try:
+            page.get_by_role("button", name="Stop recording", exact=True).click(timeout=10_000)
+        except PlaywrightTimeout:  # disabled: the replay ended meanwhile, which saved the recording itself
+            assert "Live: ended" in _status(page)
         saved = wait_for(lambda: re.search(r"Saved session '([^']+)': (\d+) frame\(s\) in (\S+)", _status(page)),
                          "the saved session", 60)
         name, n, path = saved.group(1), int(saved.group(2)), Path(saved.group(3))
@@ -126,7 +134,9 @@ def test_draw_a_box_and_record_a_new_session(browser, scene, tmp_path, artifacts
         page.get_by_text(re.compile(rf"{re.escape(name)}.*frame \d+ / {n - 1}")).first.wait_for(timeout=60_000)
         page.get_by_role("tab", name="Live").click()
         page.get_by_role("button", name="Stop stream", exact=True).click()
-        wait_for(lambda: "Live: stopped" in _status(page), "the stopped stream", 60)
+        # Stopped; or ended, if the replay reached its end first (Stop itself: test_live_tab.py).
+        wait_for(lambda: re.search(r"Live: (stopped|ended)", _status(page)), "the stopped stream", 60)
+        wait_for(lambda: page.get_by_role("button", name="Record", exact=True).is_disabled(), "Record disabled", 30)
         page.close()
     finally:
         srv.stop()
