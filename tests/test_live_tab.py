@@ -33,6 +33,8 @@ def store(tmp_path: Path):
     s.close()
 
 
+# The replays run 15-30 s (4 or 3 fps over 60 frames) where a test needs the stream running for several
+# steps: on this 2-core machine at load 30 a 4-s stream ended before 5 frames were recorded.
 def service(uri: str, store: Store, frames: list[LiveFrame] | None = None) -> LiveService:
     return LiveService(uri, open_source_arg, "ct-kalman", load_params("ct-kalman"), store=store,
                        recordings=store.home / "recordings", on_frame=None if frames is None else frames.append)
@@ -40,7 +42,7 @@ def service(uri: str, store: Store, frames: list[LiveFrame] | None = None) -> Li
 
 def test_draw_a_box_record_a_few_frames_stop_and_the_recording_is_a_session(scene: Path, store: Store) -> None:
     frames: list[LiveFrame] = []
-    live = service(f"replay:{scene}@15", store, frames)
+    live = service(f"replay:{scene}@4", store, frames)
     try:
         live.start()
         wait_for(lambda: live.status().phase == "streaming" and frames, "the stream", 60)
@@ -54,9 +56,9 @@ def test_draw_a_box_record_a_few_frames_stop_and_the_recording_is_a_session(scen
         assert out.parent == store.home / "recordings" and out.name.startswith("live-")
         with pytest.raises(ValueError, match="already recording"):
             live.start_recording()
-        wait_for(lambda: (p := live.status().recording) is not None and p.written >= 5, "5 recorded frames", 60)
+        wait_for(lambda: (p := live.status().recording) is not None and p.written >= 3, "3 recorded frames", 60)
         saved = live.stop_recording()
-        assert saved is not None and saved.session == out.name and saved.path == out and saved.frames >= 5
+        assert saved is not None and saved.session == out.name and saved.path == out and saved.frames >= 3
         assert live.status().recording is None and live.status().saved == saved
         # A new session in the store, on the recording, with exactly the frames recorded.
         info = store.get_session(saved.session)
@@ -112,7 +114,7 @@ def test_recording_names_are_new_and_checked(scene: Path, store: Store) -> None:
     name = recording_name(store, 0.0)
     store.create_session(name, scene)
     assert recording_name(store, 0.0) == name + "-2"
-    live = service(f"replay:{scene}@15", store)
+    live = service(f"replay:{scene}@3", store)
     try:
         live.start()
         wait_for(lambda: live.status().phase == "streaming", "the stream", 60)
@@ -195,7 +197,7 @@ def test_guide_messages_go_out_from_the_live_tab_stream_once_a_box_is_drawn(scen
     rx = UdpGuideReceiver("udp://127.0.0.1:0")
     guide = open_guide(rx.url)
     frames: list[LiveFrame] = []
-    live = LiveService(f"replay:{scene}@15", open_source_arg, "ct-kalman", load_params("ct-kalman"), store=store,
+    live = LiveService(f"replay:{scene}@4", open_source_arg, "ct-kalman", load_params("ct-kalman"), store=store,
                        recordings=store.home / "recordings", on_frame=frames.append, guides=[guide])
     try:
         live.start()
