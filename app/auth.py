@@ -51,8 +51,12 @@ from websockets.http11 import Request, Response
 TOKEN_ENV = "CTRACK_TOKEN"
 VIEWER_TOKEN_ENV = "CTRACK_VIEWER_TOKEN"
 COOKIE = "ctrack_token"
+BROWSER_COOKIE = "ctrack_browser"
+"""A random id the first page load gives the browser, so a reloaded tab is still "you" (its
+undo history stays its own, issue #19); not a credential, only a name for the edits."""
 # Attribute set on a websockets ServerConnection once its handshake passed the policy.
 _ROLE_ATTR = "_ctrack_role"
+_BROWSER_ATTR = "_ctrack_browser"
 
 
 class Role(enum.Enum):
@@ -156,11 +160,11 @@ def _without_token(path: str) -> str:
     return (parts.path or "/") + (f"?{query}" if query else "")
 
 
-def _cookie_token(headers: Headers) -> str | None:
+def _cookie_token(headers: Headers, cookie: str = COOKIE) -> str | None:
     for header in headers.get_all("Cookie"):
         for part in header.split(";"):
             name, _, value = part.strip().partition("=")
-            if name == COOKIE and value:
+            if name == cookie and value:
                 return value
     return None
 
@@ -179,6 +183,8 @@ def _guarded(policy: AccessPolicy, inner: Callable[[Any, Request], Any] | None) 
         if refusal is not None:
             return refusal
         setattr(connection, _ROLE_ATTR, role)
+        browser = _cookie_token(request.headers, BROWSER_COOKIE)
+        setattr(connection, _BROWSER_ATTR, browser)
         response = inner(connection, request) if inner is not None else None
         if response is not None and url_token is not None:
             # The page was opened with ?token=T: remember it for the websocket handshake that follows,
@@ -187,6 +193,10 @@ def _guarded(policy: AccessPolicy, inner: Callable[[Any, Request], Any] | None) 
             response = Response(http.HTTPStatus.SEE_OTHER.value, "See Other",
                                 Headers({"Location": _without_token(request.path), "Content-Length": "0"}), b"")
             response.headers["Set-Cookie"] = f"{COOKIE}={url_token}; HttpOnly; SameSite=Strict; Path=/"
+        if response is not None and browser is None:
+            # A year: the id outlives the server, as the edits it names do.
+            response.headers["Set-Cookie"] = (f"{BROWSER_COOKIE}={secrets.token_urlsafe(12)}; HttpOnly; "
+                                              "SameSite=Strict; Path=/; Max-Age=31536000")
         return response
 
     return process_request
@@ -269,6 +279,17 @@ def role_of_client(server: viser.ViserServer, client: viser.ClientHandle) -> Rol
         # Admitted without passing the policy would be a bug in the hook; never default to editing.
         return Role.VIEWER
     return role
+
+
+def browser_of_client(server: viser.ViserServer, client: viser.ClientHandle) -> str | None:
+    """The ``BROWSER_COOKIE`` id the client's websocket handshake carried (None: no cookie yet, or
+    a server not built by :func:`create_server`)."""
+    if server not in _policies:
+        return None
+    connection = server._websock_server._live_connections.get(client.client_id)  # noqa: SLF001 - see role_of_client
+    browser = getattr(connection, _BROWSER_ATTR, None)
+    # Only what a token from secrets.token_urlsafe can hold: the id ends up in author names.
+    return browser if isinstance(browser, str) and browser.replace("-", "").replace("_", "").isalnum() else None
 
 
 WILDCARD_HOSTS = ("0.0.0.0", "::", "")

@@ -213,3 +213,35 @@ def test_plain_server_is_unaffected():
         assert _ws(f"ws://127.0.0.1:{plain.get_port()}/")[0] == "open"
     finally:
         plain.stop()
+
+
+def test_the_first_page_load_names_the_browser_and_its_websocket_carries_the_name(guarded):
+    # Issue #19: a per-browser id (a cookie set on the first load), so a reloaded tab keeps its edits.
+    server, connected = guarded
+    base = f"http://127.0.0.1:{server.get_port()}/"
+    conn = http.client.HTTPConnection("127.0.0.1", server.get_port(), timeout=10)
+    conn.request("GET", "/", headers={"Cookie": f"{COOKIE}={TOKEN}"})
+    r = conn.getresponse()
+    r.read()
+    cookies = [v for k, v in r.getheaders() if k.lower() == "set-cookie"]
+    conn.close()
+    assert r.status == 200 and len(cookies) == 1 and cookies[0].startswith(f"{auth.BROWSER_COOKIE}=")
+    browser = cookies[0].split(";")[0].split("=", 1)[1]
+    assert len(browser) >= 16 and "Max-Age=" in cookies[0]
+    # A browser that has one keeps it (no new cookie).
+    conn = http.client.HTTPConnection("127.0.0.1", server.get_port(), timeout=10)
+    conn.request("GET", "/", headers={"Cookie": f"{COOKIE}={TOKEN}; {auth.BROWSER_COOKIE}={browser}"})
+    r = conn.getresponse()
+    r.read()
+    assert r.status == 200 and not [k for k, _ in r.getheaders() if k.lower() == "set-cookie"]
+    conn.close()
+    # The websocket handshake that follows carries it: the tab's author name comes from it.
+    names: list[str | None] = []
+    server.on_client_connect(lambda client: names.append(auth.browser_of_client(server, client)))
+    ws = f"ws://127.0.0.1:{server.get_port()}/"
+    assert _ws(ws, {"Cookie": f"{COOKIE}={TOKEN}; {auth.BROWSER_COOKIE}={browser}"})[0] == "open"
+    assert _ws(ws, {"Cookie": f"{COOKIE}={TOKEN}; {auth.BROWSER_COOKIE}=x<script>"})[0] == "open"
+    wait = time.monotonic() + 10
+    while len(names) < 2 and time.monotonic() < wait:
+        time.sleep(0.05)
+    assert names == [browser, None]  # an id that a token cannot be is no name

@@ -64,6 +64,7 @@ def create_server(config: Any, args: argparse.Namespace | None) -> Any:
 def install(ctx: AppContext, server: Any) -> None:
     """Tell the context how to recognise a viewer's tab, and make viewers follow the presenters."""
     ctx.client_is_viewer = lambda client: auth.role_of_client(server, client) is auth.Role.VIEWER
+    ctx.client_browser = lambda client: auth.browser_of_client(server, client)
     policy = auth.policy_of(server)
     ctx.presenter_mode = policy is not None and policy.viewer_token is not None
 

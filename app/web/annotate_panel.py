@@ -4,6 +4,7 @@ absent / occluded / out of view, keyframe, undo / redo — each one :class:`sess
 from __future__ import annotations
 
 import threading
+from collections.abc import Collection, Iterator
 
 from app.web.context import ClientView, Panel
 from app.web.player_panel import saved, writes
@@ -106,11 +107,12 @@ class AnnotatePanel(Panel):
         self.on_frame()
         self.show_undo_state()
 
-    def others(self) -> set[str]:
-        """Authors of the other tabs open on this tab's session: their edits are theirs to undo."""
+    def others(self) -> OtherAuthors:
+        """Whose edits this tab must not undo: the other tabs open on its session, and every other
+        browser (app/auth.py's browser id), open or not. A tab of the same browser is the same author."""
         v = self.view
-        return {o.author for o in list(v.ctx.views.values())
-                if o is not v and o.ctx.session_name == v.ctx.session_name}
+        return OtherAuthors(v.author, {o.author for o in list(v.ctx.views.values()) if o is not v
+                                       and o.author != v.author and o.ctx.session_name == v.ctx.session_name})
 
     def show_undo_state(self) -> None:
         gt = self.view.ctx.gt
@@ -265,8 +267,35 @@ def _frames_text(frames: list[int]) -> str:
         f"{len(frames)} frames from {frames[0]}"
 
 
+BROWSER_AUTHOR = "browser-"  # ClientView.author of a tab whose browser has an id (app/auth.py)
+
+
+class OtherAuthors(Collection[str]):
+    """The ``others`` of :meth:`sessions.annotator.Annotator.undo` for a tab: the other open tabs'
+    authors, and any other browser's (a browser id names a person, whose edits stay theirs after
+    they close the tab); scripts and the CLI stay undoable. Iterates the open tabs' authors.
+
+    Empty (the session's linear history) only for a tab with no browser id and no other tab open,
+    as before browsers had ids."""
+
+    def __init__(self, me: str, open_authors: set[str]) -> None:
+        self.me, self.open = me, frozenset(open_authors)
+
+    def __contains__(self, author: object) -> bool:
+        return author != self.me and (author in self.open or str(author).startswith(BROWSER_AUTHOR))
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.open)
+
+    def __len__(self) -> int:
+        return len(self.open)
+
+    def __bool__(self) -> bool:
+        return bool(self.open) or self.me.startswith(BROWSER_AUTHOR)
+
+
 def undo_text(state: UndoState, mine=None, author: str | None = None,
-              others: set[str] | frozenset[str] = frozenset()) -> str:
+              others: Collection[str] = frozenset()) -> str:
     """What Undo would take back in this tab ('Undo: <description> by <author>') and the redo; the
     session's last edit is named as another tab's when it is (it is never undone from here).
     Without ``author``: the session's linear history."""

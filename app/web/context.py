@@ -161,6 +161,8 @@ class AppContext:
         # Set by the extensions' on_server hooks: access (app/tuning/access.py) and tuning
         # (app/tuning/extension.py). Without them every tab is an editor and there is no Tune tab state.
         self.client_is_viewer: Callable[[viser.ClientHandle], bool] = lambda _client: False
+        # The browser a tab is in (its id cookie, app/auth.py), so a reloaded tab keeps authoring as itself.
+        self.client_browser: Callable[[viser.ClientHandle], str | None] = lambda _client: None
         self.presenter_mode = False  # viewers' cursors (and sessions) follow the editors'
         # Builds a session's tuning state on first use (app/tuning/extension.py).
         self.tuning_factory: Callable[[SessionState], TuningState] | None = None
@@ -466,7 +468,8 @@ class ClientView:
         server = ctx.server if isinstance(ctx, TabContext) else ctx
         self.ctx = TabContext(server, self)  # the tab's own session; the rest is the server's
         self.client = client
-        self.author = f"tab-{client.client_id}"
+        browser = server.client_browser(client)
+        self.author = f"browser-{browser}" if browser else f"tab-{client.client_id}"
         self.is_viewer = ctx.client_is_viewer(client)  # watch-only: fixed at the handshake
         self.index = 0
         self.zoom = False

@@ -162,7 +162,7 @@ def test_two_tabs_have_own_cursor_and_see_each_others_edits(browser, tab: Tab, s
         other.shot(artifacts, "06-second-tab")
         # Undo is per tab (issue #19 bug 3): tab 1's Ctrl+Z takes back its own "absent" on 40, not tab 2's
         # newer box on 41, names it and goes to the frame; redo puts it back.
-        tab.page.get_by_text(re.compile(r"Last edit: box on frame 41 by tab-\d+ \(another tab's\)")).first.wait_for(
+        tab.page.get_by_text(re.compile(r"Last edit: box on frame 41 by browser-\S+ \(another tab's\)")).first.wait_for(
             timeout=10000)
         tab.press("Control+z")
         wait_for(lambda: (a := stored(server.home, 40)) is not None and a.box is not None, "tab 1's edit undone")
@@ -240,7 +240,7 @@ def test_propagate_backward_and_accept(tab: Tab, server, artifacts: Path) -> Non
     assert all(ann[i].origin is Origin.PROPOSED_ACCEPTED and ann[i].keyframe for i in range(114, 120))
     assert ann[113].origin is Origin.IMPORTED and ann[120].origin is Origin.IMPORTED  # k and the start are bounds
     assert last.n_frames == 6 and last.description == "accept rgbd frames 114-119"
-    tab.page.get_by_text(re.compile(r"Undo: accept rgbd frames 114-119 by tab-\d+")).first.wait_for(timeout=10000)
+    tab.page.get_by_text(re.compile(r"Undo: accept rgbd frames 114-119 by browser-\S+")).first.wait_for(timeout=10000)
     # Undo is one step: the six frames go back to their imported boxes together.
     tab.click_button("Undo (Ctrl+Z)")
     wait_for(lambda: all(stored(server.home, i).origin is Origin.IMPORTED for i in range(114, 120)), "undo of the accept")
@@ -253,7 +253,7 @@ def test_occluded_out_of_view_and_delete_buttons(tab: Tab, server, artifacts: Pa
     tab.click_button("Occluded (O)")
     wait_for(lambda: (a := stored(server.home, 80)).occluded and a.box == before.box, "frame 80 occluded")
     wait_for(lambda: "occluded" in tab.status_text(), "status shows occluded")
-    tab.page.get_by_text(re.compile(r"Undo: frame 80 occluded by tab-\d+")).first.wait_for(timeout=10000)
+    tab.page.get_by_text(re.compile(r"Undo: frame 80 occluded by browser-[\w-]+")).first.wait_for(timeout=10000)
     tab.click_button("Occluded (O)")  # a toggle
     wait_for(lambda: not stored(server.home, 80).occluded, "frame 80 no longer occluded")
     tab.click_button("Out of view (V)")
@@ -264,7 +264,7 @@ def test_occluded_out_of_view_and_delete_buttons(tab: Tab, server, artifacts: Pa
     tab.click_button("Delete (Del)")
     wait_for(lambda: stored(server.home, 80) is None, "frame 80 unlabelled in the store")
     wait_for(lambda: "unlabelled" in tab.status_text(), "status shows unlabelled")
-    tab.page.get_by_text(re.compile(r"Undo: delete frame 80 by tab-\d+")).first.wait_for(timeout=10000)
+    tab.page.get_by_text(re.compile(r"Undo: delete frame 80 by browser-[\w-]+")).first.wait_for(timeout=10000)
 
 
 def test_adjust_with_number_fields_and_shift_click(tab: Tab, server, artifacts: Path) -> None:
@@ -373,6 +373,18 @@ def test_export_from_ui(tab: Tab, server) -> None:
     tab.page.get_by_role("tab", name="Annotate").click()
 
 
+class _SameBrowser:
+    """New pages with an open page's cookies (its browser id, app/auth.py): the same browser."""
+
+    def __init__(self, browser, page) -> None:
+        self.browser, self.cookies = browser, page.context.cookies()
+
+    def new_page(self, viewport):
+        context = self.browser.new_context(viewport=viewport)
+        context.add_cookies(self.cookies)
+        return context.new_page()
+
+
 def test_restart_keeps_everything(browser, tab: Tab, server, start_server, artifacts: Path) -> None:
     with Store(server.home) as s:
         before = {a.frame: a for a in s.annotations(SESSION)}
@@ -380,7 +392,7 @@ def test_restart_keeps_everything(browser, tab: Tab, server, start_server, artif
     server.stop()
     again = start_server(server.home)
     try:
-        t = Tab(browser, again.url)
+        t = Tab(_SameBrowser(browser, tab.page), again.url)  # the same browser: its edits are its own to undo
         with Store(server.home) as s:
             after = {a.frame: a for a in s.annotations(SESSION)}
             assert s.revision(SESSION) == rev
