@@ -298,3 +298,19 @@ def test_cli_record_round_trip_and_errors(tmp_path: Path, capsys: pytest.Capture
     assert main(["record", "replay:/no/such/folder", "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err
     assert "/no/such/folder" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_recording_started_mid_stream_reads_back(tmp_path: Path) -> None:
+    # Its first frame's timestamp is not 0: the files must be named as frames.json lists them (relative times).
+    rng = np.random.default_rng(3)
+    frames = [CapturedFrame(i, 100 + i, 5.0 + i / 30, rng.integers(0, 255, (H, W, 3), dtype=np.uint8),
+                            np.full((H, W), 1.25, np.float32), 0.0) for i in range(4)]
+    writer = PTBWriter(tmp_path / "rec", None)
+    for f in frames:
+        writer.write(f)
+    writer.flush()
+    rec = open_sequence(tmp_path / "rec")
+    assert len(rec) == 4
+    for i, f in enumerate(frames):
+        assert np.array_equal(rec.load_colour(i), f.colour_bgr)
+        assert rec.timestamp(i) == pytest.approx(i / 30, abs=1e-6)

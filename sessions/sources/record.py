@@ -93,7 +93,10 @@ class PTBWriter:
         if depth.shape != (h, w):
             raise ValueError(f"{self.source_uri}: frame {frame.frame_id}: depth {depth.shape[1]}x{depth.shape[0]} "
                              f"is not registered to colour {w}x{h}")
-        name = f"{ts_us}-{frame.frame_id}.png"
+        # Named by the time since the recording's first frame, as frames.json lists it (meta): a recording
+        # started mid-stream (the Live tab's Record) has a first timestamp that is not 0.
+        t0 = self.timestamps_us[0] if self.timestamps_us else ts_us
+        name = f"{ts_us - t0}-{frame.frame_id}.png"
         depth_png = _png(rotate_kinect(depth_m_to_mm_u16(depth, frame.frame_id)), "depth")
         (self.out / "depth" / f"d-{name}").write_bytes(depth_png)
         (self.out / "rgb" / f"r-{name}").write_bytes(_png(frame.colour_bgr, "colour"))
