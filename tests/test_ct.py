@@ -147,6 +147,25 @@ def test_detect_finds_the_trained_patch_and_clips_candidates_into_the_frame(trai
     assert (found.x, found.y) in {(0.0, 0.0), (160.0 - 40, 120.0 - 36)}
 
 
+def test_detect_with_a_log_prior_picks_the_map_candidate_and_returns_cts_own_scores(trained):
+    ct, grey, box = trained
+    cand = np.array([box.x, box.y], dtype=np.int64) + disk_offsets(10.0)
+    _, best, scores = ct.detect(grey, cand)
+    far = int(np.argmax(((cand - [box.x, box.y]) ** 2).sum(axis=1)))  # a rim candidate, not the best
+    seen = []
+
+    def log_prior(xy: np.ndarray) -> np.ndarray:
+        seen.append(xy.copy())
+        bonus = np.zeros(len(xy))
+        bonus[far] = best - scores[far] + 1.0  # just enough to outweigh the likelihood ratio
+        return bonus
+
+    found, score, again = ct.detect(grey, cand, log_prior)
+    assert (found.x, found.y) == tuple(float(v) for v in cand[far])
+    assert score == scores[far] and np.array_equal(again, scores)  # CT's score, not the posterior
+    np.testing.assert_array_equal(seen[0], cand)  # called on the clipped top-lefts
+
+
 def test_resize_keeps_feature_values_of_a_uniformly_scaled_patch():
     grey = np.full((200, 200), 90, dtype=np.uint8)
     ct = CompressiveTracker(CTParams(n_features=10), seed=0)

@@ -84,6 +84,64 @@ def test_ct_kalman_keeps_a_fast_target_that_ct_with_the_same_radius_loses():
     assert np.mean(ctk_mean) > 0.6 and np.mean(ctk_min) > 0.5, (ctk_mean, ctk_min)
 
 
+def lookalike_pair(seed: int = 0, n: int = 30, gap: int = 40):
+    """A 30×30 block texture and, from frame 1 on, an exact copy of it ``gap`` px above, both moving
+    right at 1 px/frame over a smooth background. Returns frames and the lower (true) target's boxes.
+
+    The copy scores exactly what the target scores, and lies inside the paper's γ = 50 search around
+    the prediction but outside CT's negative ring (37.5 px), so nothing in CT's scores tells them apart.
+    """
+    w, h, t = 320, 240, 30
+    rng = np.random.default_rng(seed)
+    background = cv2.resize(rng.integers(60, 140, (h // 4, w // 4, 3), dtype=np.uint8), (w, h))
+    blocks = rng.choice(np.array([0, 255], dtype=np.uint8), (t // 5, t // 5, 3))
+    texture = cv2.resize(blocks, (t, t), interpolation=cv2.INTER_NEAREST)
+    frames, boxes = [], []
+    for i in range(n):
+        f = background.copy()
+        x, y = 100 + i, 150
+        f[y : y + t, x : x + t] = texture
+        if i > 0:
+            f[y - gap : y - gap + t, x : x + t] = texture
+        frames.append(f)
+        boxes.append(BoxXYWH(float(x), float(y), float(t), float(t)))
+    return frames, boxes
+
+
+def test_the_motion_prior_keeps_the_target_when_an_equal_look_alike_is_inside_the_search():
+    default = CTKalmanParams()
+    final_ious: dict[float, list[float]] = {0.0: [], default.motion_prior_weight: [], 1.0: []}
+    for seed in range(6):
+        frames, boxes = lookalike_pair(seed)
+        for weight, ious in final_ious.items():
+            params = dataclasses.replace(default, motion_prior_weight=weight)
+            ious.append(iou(_run("ct-kalman", params, seed, frames, boxes)[-1].box_xywh, boxes[-1]))
+    lost = {weight: sum(v < 0.1 for v in ious) for weight, ious in final_ious.items()}
+    # The plain argmax (the paper) takes the copy whenever its exact position is drawn and scores
+    # at least the target's best drawn position (ties go to the upper row).
+    assert lost[0.0] >= 3, final_ious
+    # The default weight outweighs ties and near-ties, not the gap to a target position left undrawn.
+    assert lost[default.motion_prior_weight] < lost[0.0], final_ious
+    # At w = 1 (MAP), the copy 40 px from the prediction never wins.
+    assert min(final_ious[1.0]) > 0.5, final_ious
+
+
+def test_the_motion_prior_is_the_filters_predictive_density():
+    frames, boxes = moving_target(0, n=6)
+    t = CTKalmanTracker(CTKalmanParams(motion_prior_weight=2.0, innovation_memory_frames=0.0), seed=0)
+    t.init(frames[0], None, boxes[0])
+    for f in frames[1:4]:
+        t.step(f, None)
+    predicted = t.kalman.predict(1.0)
+    log_prior = t._motion_log_prior(predicted, 3.0)
+    S = t.kalman.P_prior[:2, :2] + 3.0 * t.kalman.R
+    w, h = t.core.box_size
+    xy = np.array([[0, 0], [50, 20], [int(predicted[0] - w / 2), int(predicted[1] - h / 2)]])
+    d = xy + np.array([w / 2, h / 2]) - np.array(predicted)
+    expected = -0.5 * 2.0 * np.einsum("ki,ij,kj->k", d, np.linalg.inv(S), d)
+    np.testing.assert_allclose(log_prior(xy), expected, rtol=1e-12)
+
+
 def test_detail_records_the_filter_and_the_controls():
     frames, boxes = moving_target(1, n=8)
     recs = _run("ct-kalman", None, 2, frames, boxes)
@@ -201,3 +259,24 @@ def test_the_process_noise_is_filterpys_white_noise_matrix(dt, q):
 
     want = Q_discrete_white_noise(dim=2, dt=dt, var=q, block_size=2, order_by_dim=False)
     assert np.array_equal(process_noise(KalmanParams(dt=dt, q=q)), want)
+
+
+@pytest.mark.shared_data
+def test_ct_kalman_at_least_matches_ct_on_real_crossing():
+    """OTB Crossing, where the paper's search lost to plain CT (10-seed SR 54.5 % against 83.2 %):
+    another pedestrian passes ~48 px away, inside γ = 50, and won the plain argmax by a few points."""
+    from app.running import open_sequence_arg, track
+    from sessions.evaluate import evaluate
+    from tests.conftest import OTB_DIR
+
+    seq = open_sequence_arg(str(OTB_DIR / "Crossing"))
+    start, _ = seq.first_box()
+    frames = [(seq.load_colour(i), None) for i in range(start, len(seq))]
+
+    def mean_sr(name: str, params: object) -> float:
+        runs = [track(seq, name, params, seed=s, frames=frames, start=start) for s in range(10)]
+        return float(np.mean([evaluate(seq.ground_truth, r.boxes).sr for r in runs]))
+
+    paper_pick = dataclasses.replace(CTKalmanParams(), motion_prior_weight=0.0)
+    ctk, ct, plain = mean_sr("ct-kalman", CTKalmanParams()), mean_sr("ct", CTParams()), mean_sr("ct-kalman", paper_pick)
+    assert ctk >= ct and ctk > plain + 10.0, (ctk, ct, plain)

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -459,14 +460,22 @@ class CompressiveTracker:
         self.valid_xy(grey, np.zeros((1, 2), dtype=np.int64))  # raises if the box cannot fit
         self.relearn(grey, box)
 
-    def detect(self, grey: Grey, candidates_xy: np.ndarray) -> tuple[BoxXYWH, float, np.ndarray]:
-        """Score candidate top-left corners (K×2 int, clipped into the frame); returns best box, its score, all scores."""
+    def detect(
+        self, grey: Grey, candidates_xy: np.ndarray,
+        log_prior: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> tuple[BoxXYWH, float, np.ndarray]:
+        """Score candidate top-left corners (K×2 int, clipped into the frame); returns best box, its score, all scores.
+
+        ``log_prior``, if given, maps the clipped K×2 top-lefts to a log prior per candidate that is
+        added to the scores for the argmax only (a MAP pick; H(v) is a log-likelihood ratio); the
+        score and scores returned are CT's own.
+        """
         cand = np.asarray(candidates_xy, dtype=np.int64).reshape(-1, 2)
         if len(cand) == 0:
             raise ValueError("CT detect: expected at least one candidate, got none")
         cand = self.valid_xy(grey, cand)
         scores = self.scores_of(self.features_at(grey, cand))
-        best = int(np.argmax(scores))
+        best = int(np.argmax(scores if log_prior is None else scores + log_prior(cand)))
         w, h = self._size
         return BoxXYWH(float(cand[best, 0]), float(cand[best, 1]), float(w), float(h)), float(scores[best]), scores
 

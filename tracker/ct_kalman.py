@@ -24,12 +24,22 @@ are no longer held out for ``kalman.q`` and ``output``):
 * With q = 1 the filter lagged erratic motion (Deer 19 %); q = 16 (σ_acc = 4 px/frame²) gave 50–66 %.
 * Reporting CT's measurement instead of the corrected state (``output = measured``) is a few
   points better again on Couple and Deer; the default stays the corrected state (Section 3.1).
+
+The pick (not in the paper; the ``paper`` preset keeps the plain argmax): the best candidate
+maximises CT's score plus ``motion_prior_weight`` times the filter's predictive log-density of its
+centre, −½ dᵀS⁻¹d with S = HP⁻Hᵀ + αR widened to the running innovation power (covariance matching,
+``innovation_memory_frames``). Where the paper's search lost to plain CT (OTB Crossing, 54.5 % against
+83.2 % SR), a look-alike at the rim of γ = 50 won the plain argmax by 0.2–7 score units; at the
+default weight a candidate 48 px from the prediction needs about 8 more. Chosen on Coke, Couple and
+Suv (docs/experiments.md, "ct-kalman: the motion prior in the pick"); a narrower search instead
+(σ following the innovations) lost Suv, where the reach of γ = 50 is what re-acquires the target.
 """
 
 from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,6 +76,22 @@ class CTKalmanParams:
                                     "Larger: flatter, reaches further for the same count.")
     output: OutputBox = param(OutputBox.CORRECTED, group="kalman",
                               doc="Report (and train at) the Kalman-corrected centre or CT's measured one.")
+    # Not in the paper (0 switches it off). On OTB Crossing the γ = 50 search lost the pedestrian to a
+    # look-alike 47–49 px away, at the rim of the search, whose score beat the best one within 8 px of
+    # the prediction by only 0.2–7 (scores spread by ~600 over the candidates): the prediction said
+    # where the target should be, and the plain argmax ignored it.
+    motion_prior_weight: float = param(
+        0.2, lo=0.0, hi=100.0, step=0.05, unit="×", symbol="w", group="kalman",
+        doc="Weight of the filter's predictive log-density in the pick: the best candidate maximises "
+            "H(v) − w·½ dᵀS⁻¹d (d: candidate centre − predicted centre, S = HP⁻Hᵀ + αR), a MAP "
+            "estimate at w = 1. 0: CT's best score wins anywhere in the search (the paper). Larger: a "
+            "far candidate needs a higher score to win; jumps to look-alikes fewer, re-acquisition "
+            "after a fast move harder.")
+    innovation_memory_frames: float = param(
+        10.0, lo=0.0, hi=1000.0, step=1.0, unit="frame", group="kalman",
+        doc="Time constant τ of the running mean square innovation that inflates S in the motion prior "
+            "when CT's measurements land further from the predictions than S expects (covariance "
+            "matching). 0: S as the filter computes it. Larger: a slower, steadier estimate.")
     table_size: int = param(20000, lo=1, hi=1000000, step=1000, unit="count", group="sampling",
                             doc="Rows of the precomputed unit-normal offset table (upper bound of n_candidates).")
 
@@ -156,6 +182,7 @@ class CTKalmanTracker(Tracker):
         self.table = GaussianOffsetTable(params.table_size, np.random.default_rng(table_seed))
         self.kalman: CentreKalman | None = None
         self._frame_wh = (0, 0)
+        self._innovation_ms = 0.0  # running mean of |z − Hx⁻|²/2, px² per axis
 
     def _box_at(self, cx: float, cy: float) -> BoxXYWH:
         w, h = self.core.box_size
@@ -167,6 +194,7 @@ class CTKalmanTracker(Tracker):
         self._frame_wh = (grey.shape[1], grey.shape[0])
         self.core.init(grey, box)
         self.kalman = CentreKalman(self.params.kalman, box.centre)
+        self._innovation_ms = 0.0
         return StepResult(box)
 
     def step(
@@ -185,8 +213,13 @@ class CTKalmanTracker(Tracker):
         prior_box = self._box_at(*predicted)
         offsets = self.table.offsets(int(c.n_candidates), c.radius_px * self.params.spread_ratio, c.radius_px)
         prior_xy = np.array([int(round(prior_box.x)), int(round(prior_box.y))])
-        measured_box, best, scores = self.core.detect(grey, prior_xy + offsets)
+        log_prior = self._motion_log_prior(predicted, c.alpha) if self.params.motion_prior_weight > 0 else None
+        measured_box, best, scores = self.core.detect(grey, prior_xy + offsets, log_prior)
         measured = measured_box.centre
+        tau = self.params.innovation_memory_frames
+        if tau > 0:  # ms ← ms + (|e|²/2 − ms)/τ, e = z − Hx⁻
+            e2 = (measured[0] - predicted[0]) ** 2 + (measured[1] - predicted[1]) ** 2
+            self._innovation_ms += (0.5 * e2 - self._innovation_ms) / max(tau, 1.0)
         corrected = self.kalman.correct(measured, c.alpha)
         out = self._box_at(*corrected) if self.params.output is OutputBox.CORRECTED else measured_box
         if c.update_classifier:
@@ -204,6 +237,30 @@ class CTKalmanTracker(Tracker):
             updated=bool(c.update_classifier),
         )
         return StepResult(out, best, detail)
+
+    def _motion_log_prior(
+        self, predicted: tuple[float, float], alpha: float,
+    ) -> Callable[[np.ndarray], np.ndarray]:
+        """−w·½ dᵀS⁻¹d per candidate top-left: the filter's predictive log-density of its centre (up to a constant)."""
+        assert self.kalman is not None
+        S = self.kalman.P_prior[:2, :2] + alpha * self.kalman.R  # S = HP⁻Hᵀ + αR
+        # Covariance matching: where the innovations have been larger than S says, widen S to them.
+        S = S * max(1.0, 2.0 * self._innovation_ms / float(np.trace(S)))
+        s00, s01, s11 = float(S[0, 0]), float(S[0, 1]), float(S[1, 1])
+        det = s00 * s11 - s01 * s01  # > 0: P⁻ is positive definite and αR ⪰ 0
+        w, h = self.core.box_size
+        # Candidate centre − predicted centre = top-left − (predicted − half the box).
+        x0, y0 = predicted[0] - 0.5 * w, predicted[1] - 0.5 * h
+        # −k·dᵀS⁻¹d with S⁻¹ = [[s11, −s01], [−s01, s00]] / det, written out (a frame's only 2×2 inverse).
+        k = 0.5 * self.params.motion_prior_weight / det
+        a, b, c = -k * s11, 2.0 * k * s01, -k * s00
+
+        def log_prior(xy: np.ndarray) -> np.ndarray:
+            dx, dy = xy[:, 0] - x0, xy[:, 1] - y0
+            out: np.ndarray = (a * dx + b * dy) * dx + c * dy * dy
+            return out
+
+        return log_prior
 
     def relearn(self, colour_bgr: np.ndarray, box: BoxXYWH) -> None:
         """Re-initialise the classifier at ``box`` (its position; the feature layout's size is kept)."""
@@ -229,6 +286,8 @@ class CTKalmanTracker(Tracker):
 _PAPER = CTKalmanParams(
     # Section 4: γ = 50, n = 50, λ = 0.85, on the same C++ driver as its "original CT" (grey mix-up).
     ct=CTParams(search_radius_px=50.0, n_features=50, learning_rate=0.85, grey=GreyConversion.RGB2GRAY_ON_BGR),
+    motion_prior_weight=0.0,  # the paper picks CT's best score wherever it is in the search
+    innovation_memory_frames=0.0,
 )
 
 register(

@@ -473,6 +473,8 @@ _MIN_SCORE_OFF = -100.0  # recover_depth_min_score at the bottom of its range: d
 _PAPER = RGBDParams(
     ct_kalman=CTKalmanParams(
         ct=CTParams(search_radius_px=50.0, n_features=50, learning_rate=0.85, grey=GreyConversion.RGB2GRAY_ON_BGR),
+        motion_prior_weight=0.0,  # ct-kalman's paper pick (tracker/ct_kalman.py's _PAPER)
+        innovation_memory_frames=0.0,
     ),
     # VR-V on the depth image alone, as in the paper (the RGB-D candidate set is an addition).
     vrv=VRVParams(features=FeatureSet.DEPTH, max_rank_px=0),
