@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import cv2
 import numpy as np
 import pytest
@@ -33,8 +35,11 @@ def _direct_features(grey: np.ndarray, feat: HaarFeatures, xy: np.ndarray) -> np
     return out
 
 
+Trained = tuple[CompressiveTracker, np.ndarray, BoxXYWH]
+
+
 @pytest.fixture
-def trained() -> tuple[CompressiveTracker, np.ndarray, BoxXYWH]:
+def trained() -> Trained:
     grey = _random_grey(1)
     box = BoxXYWH(50, 30, 40, 36)
     ct = CompressiveTracker(CTParams(n_features=20), seed=3)
@@ -42,16 +47,17 @@ def trained() -> tuple[CompressiveTracker, np.ndarray, BoxXYWH]:
     return ct, grey, box
 
 
-def test_rectangle_sums_from_region_integral_equal_direct_sums(trained):
+def test_rectangle_sums_from_region_integral_equal_direct_sums(trained: Trained) -> None:
     ct, grey, _ = trained
     # Positions spread over the frame, including both edges, so the region integral's origin moves.
     xy = np.array([[0, 0], [50, 30], [51, 30], [120, 84], [7, 60], [119, 83]])
     got = ct.features_at(grey, xy)
     assert got.shape == (20, len(xy))
+    assert ct._feat is not None
     np.testing.assert_allclose(got, _direct_features(grey, ct._feat, xy), rtol=0, atol=1e-6)
 
 
-def test_haar_draw_follows_the_cpp_geometry():
+def test_haar_draw_follows_the_cpp_geometry() -> None:
     rng = np.random.default_rng(0)
     feat = HaarFeatures.draw(rng, 40, 30, CTParams(n_features=300))
     counts = np.bincount(feat.feature_of, minlength=300)
@@ -63,7 +69,7 @@ def test_haar_draw_follows_the_cpp_geometry():
     assert 0.4 < (feat.weights > 0).mean() < 0.6
 
 
-def test_disk_and_ring_offsets_match_the_cpp_sample_counts():
+def test_disk_and_ring_offsets_match_the_cpp_sample_counts() -> None:
     assert len(disk_offsets(4.0)) == 45  # dist² < 16: the C++ positive set
     assert len(disk_offsets(25.0)) == 1941  # detection disk of radius 25
     ring = disk_offsets(37.5, 8.0)
@@ -72,7 +78,7 @@ def test_disk_and_ring_offsets_match_the_cpp_sample_counts():
     assert len(ring) == len(disk_offsets(37.5)) - len(disk_offsets(8.0))
 
 
-def test_gaussian_update_is_the_closed_form():
+def test_gaussian_update_is_the_closed_form() -> None:
     rng = np.random.default_rng(5)
     mu, sigma = rng.normal(size=4), rng.uniform(0.5, 2.0, size=4)
     samples = rng.normal(3.0, 2.0, size=(4, 30))
@@ -84,7 +90,7 @@ def test_gaussian_update_is_the_closed_form():
     np.testing.assert_allclose(sigma2, np.sqrt(lam * sigma**2 + (1 - lam) * s_new**2 + lam * (1 - lam) * (mu - m_new) ** 2))
 
 
-def test_init_blends_the_unit_prior_with_the_positive_disk(trained):
+def test_init_blends_the_unit_prior_with_the_positive_disk(trained: Trained) -> None:
     ct, grey, box = trained
     pos = np.array([box.x, box.y], dtype=np.int64) + disk_offsets(4.0)
     f = ct.features_at(grey, pos)
@@ -93,12 +99,14 @@ def test_init_blends_the_unit_prior_with_the_positive_disk(trained):
     np.testing.assert_allclose(ct.sigma_pos, np.sqrt(lam + (1 - lam) * f.var(axis=1) + lam * (1 - lam) * f.mean(axis=1) ** 2))
 
 
-def test_scores_are_the_naive_bayes_log_ratio_with_cpp_epsilon(trained):
+def test_scores_are_the_naive_bayes_log_ratio_with_cpp_epsilon(trained: Trained) -> None:
     ct, grey, _ = trained
     f = ct.features_at(grey, np.array([[50, 30], [10, 10], [100, 70]]))
 
-    def log_p(v, mu, s):
-        return np.log(np.exp(-((v - mu[:, None]) ** 2) / (2 * s[:, None] ** 2 + 1e-30)) / (s[:, None] + 1e-30) + 1e-30)
+    def log_p(v: np.ndarray, mu: np.ndarray, s: np.ndarray) -> np.ndarray:
+        density = np.exp(-((v - mu[:, None]) ** 2) / (2 * s[:, None] ** 2 + 1e-30)) / (s[:, None] + 1e-30)
+        out: np.ndarray = np.log(density + 1e-30)
+        return out
 
     want = (log_p(f, ct.mu_pos, ct.sigma_pos) - log_p(f, ct.mu_neg, ct.sigma_neg)).sum(axis=0)
     np.testing.assert_allclose(ct.scores_of(f), want, rtol=1e-9, atol=1e-9)
@@ -107,14 +115,14 @@ def test_scores_are_the_naive_bayes_log_ratio_with_cpp_epsilon(trained):
     assert ct.scores_of(far)[0] == pytest.approx(0.0, abs=1e-9)
 
 
-def test_scores_are_exact_where_epsilon_and_the_likelihood_are_of_one_size(trained):
+def test_scores_are_exact_where_epsilon_and_the_likelihood_are_of_one_size(trained: Trained) -> None:
     # Feature values from the class mean out to 20 σ: l − log ε runs from about +69 down past −40,
     # through the band where both terms of log(exp(l) + ε) matter and _scores takes its second path.
     ct, _, _ = trained
     z = np.linspace(0.0, 20.0, 801)
     f = ct.mu_pos[:, None] + z[None, :] * ct.sigma_pos[:, None]
 
-    def log_p(v, mu, s):
+    def log_p(v: np.ndarray, mu: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         l = -((v - mu[:, None]) ** 2) / (2 * s[:, None] ** 2 + 1e-30) - np.log(s[:, None] + 1e-30)
         return l, np.logaddexp(l, np.log(1e-30))
 
@@ -125,7 +133,7 @@ def test_scores_are_exact_where_epsilon_and_the_likelihood_are_of_one_size(train
     np.testing.assert_allclose(ct.scores_of(f), (want_pos - want_neg).sum(axis=0), rtol=1e-12, atol=1e-10)
 
 
-def test_update_moves_the_model_by_lambda_and_relearn_restarts_it(trained):
+def test_update_moves_the_model_by_lambda_and_relearn_restarts_it(trained: Trained) -> None:
     ct, grey, box = trained
     before = ct.mu_pos.copy()
     ct.update(grey, box)
@@ -136,7 +144,7 @@ def test_update_moves_the_model_by_lambda_and_relearn_restarts_it(trained):
     np.testing.assert_allclose(ct.mu_pos, 0.15 * f.mean(axis=1))
 
 
-def test_detect_finds_the_trained_patch_and_clips_candidates_into_the_frame(trained):
+def test_detect_finds_the_trained_patch_and_clips_candidates_into_the_frame(trained: Trained) -> None:
     ct, grey, box = trained
     cand = np.array([box.x, box.y], dtype=np.int64) + disk_offsets(10.0)
     found, best, scores = ct.detect(grey, cand)
@@ -147,7 +155,7 @@ def test_detect_finds_the_trained_patch_and_clips_candidates_into_the_frame(trai
     assert (found.x, found.y) in {(0.0, 0.0), (160.0 - 40, 120.0 - 36)}
 
 
-def test_detect_with_a_log_prior_picks_the_map_candidate_and_returns_cts_own_scores(trained):
+def test_detect_with_a_log_prior_picks_the_map_candidate_and_returns_cts_own_scores(trained: Trained) -> None:
     ct, grey, box = trained
     cand = np.array([box.x, box.y], dtype=np.int64) + disk_offsets(10.0)
     _, best, scores = ct.detect(grey, cand)
@@ -166,7 +174,7 @@ def test_detect_with_a_log_prior_picks_the_map_candidate_and_returns_cts_own_sco
     np.testing.assert_array_equal(seen[0], cand)  # called on the clipped top-lefts
 
 
-def test_resize_keeps_feature_values_of_a_uniformly_scaled_patch():
+def test_resize_keeps_feature_values_of_a_uniformly_scaled_patch() -> None:
     grey = np.full((200, 200), 90, dtype=np.uint8)
     ct = CompressiveTracker(CTParams(n_features=10), seed=0)
     ct.init(grey, BoxXYWH(10, 10, 30, 20))
@@ -180,7 +188,7 @@ def test_resize_keeps_feature_values_of_a_uniformly_scaled_patch():
     np.testing.assert_allclose(ct.features_at(grey, np.array([[10, 10]])), before)
 
 
-def test_grey_conversions():
+def test_grey_conversions() -> None:
     bgr = np.zeros((2, 2, 3), dtype=np.uint8)
     bgr[..., 0] = 255  # pure blue in BGR
     assert to_grey(bgr, GreyConversion.BGR2GRAY)[0, 0] == cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)[0, 0] == 29
@@ -199,12 +207,12 @@ def test_grey_conversions():
         ({"n_features": 0}, "n_features"),
     ],
 )
-def test_bad_params_name_the_field(kwargs, match):
+def test_bad_params_name_the_field(kwargs: dict[str, Any], match: str) -> None:
     with pytest.raises(ValueError, match=match):
         CTParams(**kwargs)
 
 
-def test_box_too_small_or_too_large_is_a_clear_error():
+def test_box_too_small_or_too_large_is_a_clear_error() -> None:
     grey = _random_grey(0, 50, 50)
     with pytest.raises(ValueError, match="at least 5×5"):
         CompressiveTracker(CTParams(), 0).init(grey, BoxXYWH(0, 0, 3, 30))
@@ -219,12 +227,12 @@ def _shifting_frames(n: int = 12) -> tuple[list[np.ndarray], BoxXYWH]:
     return [np.roll(base, (i, 2 * i), axis=(0, 1)) for i in range(n)], BoxXYWH(120, 90, 48, 40)
 
 
-def _boxes(name: str, seed: int, params=None) -> list:
+def _boxes(name: str, seed: int, params: object = None) -> list[BoxXYWH | None]:
     frames, box = _shifting_frames()
     return [r.box_xywh for r in run_sequence(registry.create(name, params, seed=seed), ((f, None) for f in frames), box)]
 
 
-def test_ct_is_deterministic_per_seed_and_seeds_differ():
+def test_ct_is_deterministic_per_seed_and_seeds_differ() -> None:
     assert _boxes("ct", 4) == _boxes("ct", 4)
     runs = {tuple(_boxes("ct", s)) for s in range(4)}
     assert len(runs) > 1
@@ -232,15 +240,17 @@ def test_ct_is_deterministic_per_seed_and_seeds_differ():
     grey = _random_grey(0)
     core_a.init(grey, BoxXYWH(10, 10, 40, 40))
     core_b.init(grey, BoxXYWH(10, 10, 40, 40))
+    assert core_a._feat is not None and core_b._feat is not None
     assert not np.array_equal(core_a._feat.rects, core_b._feat.rects)
 
 
-def test_ct_follows_a_slowly_shifting_scene():
+def test_ct_follows_a_slowly_shifting_scene() -> None:
     frames, box = _shifting_frames()
     errors = []
     for seed in range(6):
         recs = list(run_sequence(registry.create("ct", seed=seed), ((f, None) for f in frames), box))
         last = recs[-1].box_xywh
+        assert last is not None
         # The whole image moves by (2, 1) px per frame, so the target ends 22, 11 px from where it began.
         errors.append(np.hypot(last.x - (box.x + 22), last.y - (box.y + 11)))
         assert recs[-1].detail.n_candidates == len(disk_offsets(25.0))
@@ -248,7 +258,7 @@ def test_ct_follows_a_slowly_shifting_scene():
     assert np.median(errors) <= 4.0, errors
 
 
-def test_training_positions_are_the_in_frame_part_of_the_disk_wherever_the_box_is():
+def test_training_positions_are_the_in_frame_part_of_the_disk_wherever_the_box_is() -> None:
     from tracker.ct import _inside, disk_offsets
 
     offsets = disk_offsets(37.5, 8.0)
@@ -256,15 +266,16 @@ def test_training_positions_are_the_in_frame_part_of_the_disk_wherever_the_box_i
     for xy0 in ([300, 200], [0, 0], [20, 390], [559, 5], [37, 37], [523, 363]):
         every = np.array(xy0) + offsets
         expected = every[((every >= 0) & (every <= np.array(lim))).all(axis=1)]
-        kept = _inside(tuple(xy0), offsets, 37, lim)
+        kept = _inside((xy0[0], xy0[1]), offsets, 37, lim)
         np.testing.assert_array_equal(np.array(xy0) + (offsets if kept is None else kept), expected)
     assert _inside((300, 200), offsets, 37, lim) is None  # the whole ring fits: nothing to filter
     assert _inside((37, 37), offsets, 37, lim) is None
-    assert len(_inside((10, 10), offsets, 37, lim)) < len(offsets)
+    corner = _inside((10, 10), offsets, 37, lim)
+    assert corner is not None and len(corner) < len(offsets)
 
 
 @pytest.mark.slow
-def test_the_grid_kernel_and_the_gather_kernel_give_identical_features():
+def test_the_grid_kernel_and_the_gather_kernel_give_identical_features() -> None:
     from tracker.ct import _features, _features_grid, _region_integral, disk_offsets
 
     rng = np.random.default_rng(5)
@@ -279,4 +290,5 @@ def test_the_grid_kernel_and_the_gather_kernel_give_identical_features():
         grid = _features_grid(ii, stride, 0, 0, gw, gh, py * gw + px, cy * stride + cx, wts, ptr)
         np.testing.assert_array_equal(grid, _features(ii, stride, px, py, cy * stride + cx, wts, ptr))
         np.testing.assert_array_equal(core.features_at(grey, xy), grid)  # whichever kernel it picks
+        assert core._feat is not None
         np.testing.assert_allclose(grid, _direct_features(grey, core._feat, xy), rtol=1e-9, atol=1e-6)

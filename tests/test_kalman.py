@@ -8,7 +8,7 @@ import pytest
 from tracker.kalman import H_MATRIX, CentreKalman, KalmanParams, process_noise, transition
 
 
-def test_phi_and_q_layout():
+def test_phi_and_q_layout() -> None:
     f = transition(2.0)
     np.testing.assert_array_equal(f @ np.array([1.0, 2.0, 3.0, 4.0]), [7.0, 10.0, 3.0, 4.0])  # x += ẋ·dt
     q = process_noise(KalmanParams(dt=1.0, q=2.0))
@@ -19,7 +19,7 @@ def test_phi_and_q_layout():
 
 
 @pytest.mark.parametrize("alpha, beta", [(1.0, 1.0), (3.0, 0.5), (0.2, 4.0)])
-def test_predict_and_correct_equal_equations_9_to_13(alpha, beta):
+def test_predict_and_correct_equal_equations_9_to_13(alpha: float, beta: float) -> None:
     p = KalmanParams(dt=1.0, q=1.5, r=3.0, p0_pos=2.0, p0_vel=50.0)
     kf = CentreKalman(p, (100.0, 50.0))
     phi, q, r, h = transition(1.0), process_noise(p), p.r * np.eye(2), H_MATRIX
@@ -38,7 +38,7 @@ def test_predict_and_correct_equal_equations_9_to_13(alpha, beta):
         np.testing.assert_allclose(kf.P_post, big_p, rtol=1e-9, atol=1e-9)
 
 
-def test_velocity_is_learnt_and_reset_forgets_it():
+def test_velocity_is_learnt_and_reset_forgets_it() -> None:
     kf = CentreKalman(KalmanParams(), (0.0, 0.0))
     for n in range(1, 15):
         kf.predict()
@@ -49,8 +49,8 @@ def test_velocity_is_learnt_and_reset_forgets_it():
     np.testing.assert_array_equal(kf.state, [7.0, 8.0, 0.0, 0.0])
 
 
-def test_alpha_and_beta_move_the_gain_the_right_way():
-    def first_correction(alpha, beta):
+def test_alpha_and_beta_move_the_gain_the_right_way() -> None:
+    def first_correction(alpha: float, beta: float) -> float:
         kf = CentreKalman(KalmanParams(), (0.0, 0.0))
         kf.predict(beta)
         return kf.correct((10.0, 0.0), alpha)[0]
@@ -59,7 +59,7 @@ def test_alpha_and_beta_move_the_gain_the_right_way():
     assert first_correction(10.0, 1.0) < first_correction(1.0, 1.0) < first_correction(1.0, 10.0)
 
 
-def test_negative_scales_and_bad_params_are_rejected():
+def test_negative_scales_and_bad_params_are_rejected() -> None:
     kf = CentreKalman(KalmanParams(), (0.0, 0.0))
     with pytest.raises(ValueError, match="beta"):
         kf.predict(-1.0)

@@ -138,7 +138,10 @@ def disk_offsets(outer: float, inner: float = 0.0) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _features(ii, stride, px, py, corner_off, corner_w, ptr):  # pragma: no cover - compiled
+def _features(  # pragma: no cover - compiled
+    ii: np.ndarray, stride: int, px: np.ndarray, py: np.ndarray,
+    corner_off: np.ndarray, corner_w: np.ndarray, ptr: np.ndarray,
+) -> np.ndarray:
     """F[m, k] = Σ_j w_j · ii[base_k + off_j] over feature m's rectangle corners j (CSR layout).
 
     Candidates are the inner loop: neighbouring candidates read neighbouring integral-image cells
@@ -160,7 +163,10 @@ def _features(ii, stride, px, py, corner_off, corner_w, ptr):  # pragma: no cove
 
 
 @numba.njit(cache=True, nogil=True)
-def _features_grid(ii, stride, gx0, gy0, gw, gh, cell, corner_off, corner_w, ptr):  # pragma: no cover - compiled
+def _features_grid(  # pragma: no cover - compiled
+    ii: np.ndarray, stride: int, gx0: int, gy0: int, gw: int, gh: int, cell: np.ndarray,
+    corner_off: np.ndarray, corner_w: np.ndarray, ptr: np.ndarray,
+) -> np.ndarray:
     """:func:`_features` of candidates that fill much of their gw×gh bounding grid (top-left gx0, gy0
     in the region): every grid position is computed with contiguous, vectorised loads, then the
     candidates' cells (``cell`` = row · gw + column) are picked. Each value is the same sum, in the
@@ -196,7 +202,10 @@ _SOFT_GAP = 40.0
 
 
 @numba.njit(cache=True, nogil=True)
-def _log_likelihoods(F, mu1, a1, b1, mu0, a0, b0, log_eps, L, near):  # pragma: no cover - compiled
+def _log_likelihoods(  # pragma: no cover - compiled
+    F: np.ndarray, mu1: np.ndarray, a1: np.ndarray, b1: np.ndarray, mu0: np.ndarray, a0: np.ndarray, b0: np.ndarray,
+    log_eps: float, L: np.ndarray, near: np.ndarray,
+) -> None:
     """L[c, m, k] = feature m's Gaussian log-likelihood of candidate k for class c (1 = target, 0 =
     background) without ε; ``near`` marks where ε still changes log(exp(L) + ε). Branch-free, so it vectorises."""
     m_count, k_count = F.shape
@@ -214,7 +223,7 @@ def _log_likelihoods(F, mu1, a1, b1, mu0, a0, b0, log_eps, L, near):  # pragma: 
 
 
 @numba.njit(cache=True, nogil=True)
-def _neg_gaps(flat, idx, log_eps):  # pragma: no cover - compiled
+def _neg_gaps(flat: np.ndarray, idx: np.ndarray, log_eps: float) -> np.ndarray:  # pragma: no cover - compiled
     out = np.empty(idx.shape[0])
     for i in range(idx.shape[0]):
         out[i] = -abs(flat[idx[i]] - log_eps)
@@ -222,14 +231,16 @@ def _neg_gaps(flat, idx, log_eps):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _add_soft(flat, idx, soft, log_eps):  # pragma: no cover - compiled
+def _add_soft(  # pragma: no cover - compiled
+    flat: np.ndarray, idx: np.ndarray, soft: np.ndarray, log_eps: float,
+) -> None:
     for i in range(idx.shape[0]):
         j = idx[i]
         flat[j] = max(flat[j], log_eps) + soft[i]
 
 
 @numba.njit(cache=True, nogil=True)
-def _sum_ratios(L, log_eps):  # pragma: no cover - compiled
+def _sum_ratios(L: np.ndarray, log_eps: float) -> np.ndarray:  # pragma: no cover - compiled
     # max(L, log ε) is L + ε's term already where _add_soft wrote it (that value is ≥ log ε), and
     # log(exp(L) + ε) to double precision elsewhere. Summed over m in order, as one loop would.
     _, m_count, k_count = L.shape
@@ -240,7 +251,10 @@ def _sum_ratios(L, log_eps):  # pragma: no cover - compiled
     return out
 
 
-def _scores(F, mu1, a1, b1, mu0, a0, b0, log_eps):
+def _scores(
+    F: np.ndarray, mu1: np.ndarray, a1: np.ndarray, b1: np.ndarray,
+    mu0: np.ndarray, a0: np.ndarray, b0: np.ndarray, log_eps: float,
+) -> np.ndarray:
     """H(v) per candidate of an M×K feature matrix (the module docstring's sum).
 
     The transcendental log1p(exp(·)) is needed on about 7 % of the pairs only; numpy's SIMD exp and
@@ -332,7 +346,8 @@ def _inside(xy0: tuple[int, int], offsets: np.ndarray, reach: int, lim: tuple[in
     if reach <= xy0[0] <= lim[0] - reach and reach <= xy0[1] <= lim[1] - reach:
         return None
     xy = np.asarray(xy0) + offsets
-    return offsets[((xy >= 0) & (xy <= np.asarray(lim))).all(axis=1)]
+    kept: np.ndarray = offsets[((xy >= 0) & (xy <= np.asarray(lim))).all(axis=1)]
+    return kept
 
 
 def _region_integral(grey: Grey, xy: np.ndarray, box_w: int, box_h: int) -> tuple[np.ndarray, int, int, int]:
@@ -390,7 +405,8 @@ class CompressiveTracker:
         if (hi < 0).any():
             raise ValueError(f"CT: box {w}×{h} does not fit in a {grey.shape[1]}×{grey.shape[0]} frame")
         out = np.maximum(xy, 0)  # np.clip's Python wrapper costs more than the work on ~1000 rows
-        return np.minimum(out, hi, out=out)
+        clipped: np.ndarray = np.minimum(out, hi, out=out)
+        return clipped
 
     def features_at(self, grey: Grey, xy: np.ndarray) -> np.ndarray:
         """M×K feature values of the boxes whose top-left corners are the K×2 int rows of ``xy`` (inside the frame)."""
@@ -447,7 +463,8 @@ class CompressiveTracker:
                 self.mu_pos, 1.0 / (2.0 * self.sigma_pos**2 + _EPS), np.log(self.sigma_pos + _EPS),
                 self.mu_neg, 1.0 / (2.0 * self.sigma_neg**2 + _EPS), np.log(self.sigma_neg + _EPS),
             ))
-        return _scores(features, *cached[1], _LOG_EPS)
+        mu1, a1, b1, mu0, a0, b0 = cached[1]
+        return _scores(features, mu1, a1, b1, mu0, a0, b0, _LOG_EPS)
 
     # --- public API -----------------------------------------------------------------------------
     def init(self, grey: Grey, box: BoxXYWH) -> None:
