@@ -98,9 +98,11 @@ class RGBDParams:
     """
 
     ct_kalman: CTKalmanParams = param(
-        CTKalmanParams(ct=CTParams(search_radius_px=25.0)), group="ct",
+        CTKalmanParams(ct=CTParams(search_radius_px=25.0), motion_prior_weight=0.0), group="ct",
         # γ0 = 25 px (CT's own default), not the paper's 50: Table 1 widens it to 1.5γ0 or more
         # whenever the trackers disagree, and at 50 px CT jumps to distractors on `book`.
+        # Plain argmax pick (no motion prior): with the depth half correcting CT, the prior did not help
+        # on the randomised train scenes (docs/experiments.md, issue 22 §4).
         doc="Improved CT (CT + Kalman) on the colour image; its search_radius_px is Table 1's γ0.",
     )
     vrv: VRVParams = param(VRVParams(), group="vrv", doc="VR-V mean-shift tracker on the enhanced depth image.")
