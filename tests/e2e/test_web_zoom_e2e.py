@@ -56,8 +56,9 @@ def test_wheel_zooms_at_the_pointer_right_drag_pans_and_r_shows_the_whole_frame(
         wait_for(lambda: (r := _region(tab)) is not None and r[0] > x0 + 20, "the region to pan right")
         panned = _region(tab)
         assert panned[1] - panned[0] == x1 - x0 and panned[2] == y0  # same size, same rows
-        # A box drawn in the zoomed view is stored in frame pixels of the region shown.
-        px0, _, py0, _ = panned
+        # A box drawn in the zoomed view is stored in frame pixels of the region shown. The drag's last pan
+        # events may still be on their way (seen under load: the region read here moved on by 11 px), but the
+        # server handles a tab's events in order, so the box is mapped in the region after the whole pan.
         scale = (ux - bx) / (panned[1] - panned[0])  # css px per frame px in the zoomed view
         a = (bx + 30 * scale, by + 40 * scale)
         b = (bx + 80 * scale, by + 110 * scale)  # 50 × 70: not the demo's own box there
@@ -73,7 +74,11 @@ def test_wheel_zooms_at_the_pointer_right_drag_pans_and_r_shows_the_whole_frame(
             return ann if ann is not None and ann.box is not None and abs(ann.box.w - 50) <= 3 else None
 
         ann = wait_for(stored, "the box drawn in the zoomed view")
-        assert abs(ann.box.x - (px0 + 30)) <= 3 and abs(ann.box.y - (py0 + 40)) <= 3 and abs(ann.box.h - 70) <= 3
+        assert abs(ann.box.h - 70) <= 3
+        # The status line names that final region (a box mapped in any other place never matches it).
+        final = wait_for(lambda: (r := _region(tab)) is not None and abs(ann.box.x - (r[0] + 30)) <= 3
+                         and abs(ann.box.y - (r[2] + 40)) <= 3 and r, "the status to name the region the box is in")
+        assert final[0] >= panned[0] and final[1] - final[0] == x1 - x0
         tab.shot(artifacts, "zoom-panned-box")
         tab.blur()
         tab.press("r")
