@@ -511,8 +511,11 @@ def test_review_scan_shows_frames_done_in_the_panel_and_cancel_keeps_the_previou
     seen: list[tuple] = []
     cancel_at: list[int] = []
 
+    scanner = threading.get_ident()  # run_scan runs on this thread
+
     def load(i: int):
-        if not panel.scan.disabled:  # not the scan's read (the display reads depth too)
+        # Only the scan's reads: the display and its prefetch thread read depth too, also while a scan runs.
+        if not panel.scan.disabled or threading.get_ident() != scanner:
             return real(i)
         seen.append((panel.progress.visible, panel.cancel.visible, panel.progress.value, panel.progress_md.content))
         if i in cancel_at:
