@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from tests.e2e.conftest import REPO, start_server
-from tests.e2e.ui import wait_for
+from tests.e2e.ui import close_notifications, wait_for
 
 pytestmark = pytest.mark.browser
 
@@ -41,14 +41,6 @@ def _open(browser, url: str, context=None):
     return page
 
 
-def _close_toasts(page) -> None:
-    for btn in page.locator(".mantine-Notification-closeButton").all():
-        try:
-            btn.click(timeout=1000)
-        except Exception:  # noqa: BLE001 - the toast may have closed by itself
-            pass
-
-
 def _status(page) -> str:
     loc = page.locator("p", has_text=re.compile(r"Live: ")).first
     return loc.inner_text() if loc.count() else ""
@@ -63,7 +55,7 @@ def _streaming(page) -> bool:
 
 def _drag(page, x0: float, y0: float, x1: float, y1: float, frame_w: int = 640, frame_h: int = 480) -> None:
     """A drag between two colour-image pixels of the side-by-side composite fitted into the canvas."""
-    _close_toasts(page)
+    close_notifications(page)
     bb = page.locator('canvas[data-engine^="three.js"]').bounding_box()
     s = min(bb["width"] / (2 * frame_w), bb["height"] / frame_h)
     ox, oy = bb["x"] + (bb["width"] - 2 * frame_w * s) / 2, bb["y"] + (bb["height"] - frame_h * s) / 2
@@ -154,7 +146,7 @@ def test_a_viewer_watches_but_cannot_draw_or_record(browser, scene, tmp_path, ar
         assert "View only" in viewer.inner_text("body")
         for button in ("Record", "Stop recording", "Start stream", "Stop stream"):
             assert viewer.get_by_role("button", name=button, exact=True).count() == 0
-        _close_toasts(viewer)
+        close_notifications(viewer)
         _drag(viewer, 200, 150, 320, 300)
         viewer.get_by_text("View only").last.wait_for(timeout=30_000)  # the refusal, as a toast
         assert "State waiting for a box" in _status(viewer)

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from tests.e2e.conftest import start_server
-from tests.e2e.ui import wait_for
+from tests.e2e.ui import close_notifications, wait_for
 
 pytestmark = pytest.mark.browser
 
@@ -47,16 +47,8 @@ def _open(browser, url: str):
     page = browser.new_page(viewport={"width": 1500, "height": 950})
     page.goto(url)
     page.get_by_role("tab", name="Tune").wait_for(timeout=90_000)
-    _close_toasts(page)
+    close_notifications(page)
     return page
-
-
-def _close_toasts(page) -> None:
-    for btn in page.locator(".mantine-Notification-closeButton").all():
-        try:
-            btn.click(timeout=1000)
-        except Exception:  # noqa: BLE001 - the toast may have closed by itself
-            pass
 
 
 def _metrics_text(page) -> str:
@@ -314,7 +306,7 @@ def test_viewer_follows_presenter_and_cannot_edit(browser, presenter_server, art
     viewer = ctx.new_page()
     viewer.goto(base + f"?token={VIEWER}")
     viewer.get_by_role("tab", name="Tune").wait_for(timeout=90_000)
-    _close_toasts(viewer)
+    close_notifications(viewer)
     # The token is not left in the address bar (a presenter's screen is seen by everyone).
     assert "token" not in presenter.url and "token" not in viewer.url, (presenter.url, viewer.url)
 

@@ -21,6 +21,16 @@ def wait_for(pred: Callable[[], object], what: str, timeout_s: float = 30.0) -> 
         time.sleep(0.1)
 
 
+def close_notifications(page) -> None:
+    """Close the page's toasts: they sit over the canvas's top-left corner (a drag that starts on one is not a
+    drag) and over the panel's buttons."""
+    for close in page.locator(".mantine-Notification-closeButton").all():
+        try:
+            close.click(timeout=1000)
+        except Exception:  # noqa: BLE001 - a toast may close itself meanwhile
+            pass
+
+
 class Tab:
     """One browser tab on the tool, with the few gestures the tests need."""
 
@@ -35,12 +45,7 @@ class Tab:
         self.close_notifications()
 
     def close_notifications(self) -> None:
-        """Toasts sit over the canvas's top-left corner; a drag that starts on one is not a drag."""
-        for close in self.page.locator(".mantine-Notification-closeButton").all():
-            try:
-                close.click(timeout=1000)
-            except Exception:  # noqa: BLE001 - a toast may close itself meanwhile
-                pass
+        close_notifications(self.page)
 
     def status(self):
         return self.page.locator("p", has_text=re.compile(r"— frame \d+ / \d+")).first
