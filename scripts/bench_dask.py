@@ -33,7 +33,7 @@ def load() -> str:
 
 def table_time(seqs: list[str], seeds: int, workers: int) -> tuple[int, float, float]:
     argv = [str(Path(sys.executable).parent / "ctrack"), "table", "--trackers", "ct", *seqs, "--seeds", str(seeds),
-            "--workers", str(workers)]
+            "--workers", str(workers), "--verbose"]
     out = subprocess.run(argv, capture_output=True, text=True, check=True)
     m = FINISHED.search(out.stderr)
     if m is None:

@@ -164,6 +164,33 @@ def test_local_workers_see_the_settings_of_their_run(monkeypatch):
             assert list(eng.client.run(setting).values()) == [value]
 
 
+def test_workers_undo_dasks_malloc_trim_setting(cluster):
+    # `dask worker`'s nanny sets MALLOC_TRIM_THRESHOLD_=65536, which stops glibc raising its mmap threshold: each
+    # 1 MiB array a tracker makes per frame became a fresh mmap, page-faulted in (trackers ran 2-3x slower in a
+    # worker). A prepared worker reuses the freed memory instead: page faults, not time, are counted.
+    def faults_of_1mib_arrays(prepare: bool) -> tuple[str | None, int]:
+        import resource
+
+        import numpy as np
+
+        from app.jobs.work import prepare_worker
+
+        if prepare:
+            prepare_worker()
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+        for _ in range(200):
+            np.ones(1 << 17).sum()  # 1 MiB, touched
+        return os.environ.get("MALLOC_TRIM_THRESHOLD_"), resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+    with Engine(scheduler=cluster, verbose=False) as eng:
+        unprepared = list(eng.client.run(faults_of_1mib_arrays, False).values())
+        prepared = list(eng.client.run(faults_of_1mib_arrays, True).values())
+    assert len(prepared) == 2
+    for (setting, faults_before), (_, faults_after) in zip(unprepared, prepared):
+        assert setting == "65536" and faults_before > 200 * 200  # 256 pages per array, the setting's cost
+        assert faults_after < 2000
+
+
 def test_an_unreachable_scheduler_is_one_line(sequences, capsys):
     import socket
 

@@ -11,6 +11,7 @@ Each worker process keeps the sequences it decoded (least recently used first ou
 
 from __future__ import annotations
 
+import ctypes
 import os
 import socket
 import threading
@@ -142,17 +143,35 @@ class _DecodedSequences:
 
 
 DECODED = _DecodedSequences()
-_THREADS_SET = False
+_WORKER_PREPARED = False
+# glibc's mallopt parameters (malloc.h) and its dynamic mmap threshold's ceiling on 64-bit (32 MiB; the trim
+# threshold follows it at twice that).
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_MMAP_THRESHOLD_MAX = 32 << 20
 
 
-def _one_opencv_thread() -> None:
-    # A worker is one process per core: OpenCV's own threads would only fight the other workers.
-    global _THREADS_SET
-    if not _THREADS_SET:
-        import cv2
+def prepare_worker() -> None:
+    """Once per worker process, before its first job:
 
-        cv2.setNumThreads(1)
-        _THREADS_SET = True
+    * one OpenCV thread: a worker is one process per core, OpenCV's own threads would only fight the others;
+    * undo Dask's ``MALLOC_TRIM_THRESHOLD_`` (its nanny sets 65536 for every worker): with that variable set
+      glibc stops raising its mmap threshold, so every array over 128 KiB the tracker makes per frame is a
+      fresh mmap that page-faults in — the trackers ran 2-3x slower in a worker than in ``ctrack track``.
+      The thresholds are set to where glibc's own adaptation ends (docs/experiments.md, issue #17)."""
+    global _WORKER_PREPARED
+    if _WORKER_PREPARED:
+        return
+    import cv2
+
+    cv2.setNumThreads(1)
+    if "MALLOC_TRIM_THRESHOLD_" in os.environ:
+        try:
+            libc = ctypes.CDLL(None)
+            libc.mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_MAX)
+            libc.mallopt(_M_TRIM_THRESHOLD, 2 * _MMAP_THRESHOLD_MAX)
+        except (OSError, AttributeError):  # not glibc (macOS, musl): the variable means nothing there either
+            pass
+    _WORKER_PREPARED = True
 
 
 def run_job(job: Job) -> RunRecord:
@@ -160,7 +179,7 @@ def run_job(job: Job) -> RunRecord:
     from sessions.store import software_version
 
     t0 = time.perf_counter()
-    _one_opencv_thread()
+    prepare_worker()
     base, cache = DECODED.get(job.sequence)
     seq = job.sequence.with_gt(base)
     first, _ = seq.first_box()
