@@ -77,6 +77,23 @@ def test_undo_label_names_the_edit_and_its_author(store):
     assert text.startswith("Nothing to undo") and "Redo: box on frame 3 by tab-7" in text
 
 
+def test_undo_label_names_another_browsers_edit_as_a_browsers_and_a_cookieless_tabs_as_a_tabs(store):
+    from app.web.annotate_panel import OtherAuthors
+
+    gt = store.annotator("t")
+    me = "browser-mine"
+    gt.set_box(2, BoxXYWH(4, 4, 10, 10), me)
+    gt.set_box(3, BoxXYWH(4, 4, 10, 10), "browser-theirs")  # another browser's, open or closed
+    others = OtherAuthors(me, set())
+    text = undo_text(gt.undo_state(), gt.next_undo(me, others=others), me, others)
+    assert "Undo: box on frame 2 by browser-mine" in text
+    assert "Last edit: box on frame 3 by browser-theirs (another browser's)" in text
+    gt.set_box(4, BoxXYWH(4, 4, 10, 10), "tab-9")  # an open tab without a browser id
+    others = OtherAuthors(me, {"tab-9"})
+    text = undo_text(gt.undo_state(), gt.next_undo(me, others=others), me, others)
+    assert "Last edit: box on frame 4 by tab-9 (another tab's)" in text
+
+
 def test_first_box_frame_follows_edits(store):
     gt = store.annotator("t")
     assert gt.first_box_frame() is None

@@ -297,7 +297,8 @@ class OtherAuthors(Collection[str]):
 def undo_text(state: UndoState, mine=None, author: str | None = None,
               others: Collection[str] = frozenset()) -> str:
     """What Undo would take back in this tab ('Undo: <description> by <author>') and the redo; the
-    session's last edit is named as another tab's when it is (it is never undone from here).
+    session's last edit is named as another browser's (or, for a tab without a browser id, another
+    tab's) when it is (it is never undone from here).
     Without ``author``: the session's linear history."""
     def who(edit) -> str:
         return f"{edit.description} by {edit.author or 'unknown'}"
@@ -308,7 +309,9 @@ def undo_text(state: UndoState, mine=None, author: str | None = None,
              ("Nothing to undo" if author is None else "Nothing of yours to undo")]
     top = state.undo
     if top is not None and top.author in others and (mine is None or top.id != mine.id):
-        parts.append(f"Last edit: {who(top)} (another tab's)")
+        # A browser id names another browser (a person, open or gone); a tab-<n> is a tab without one.
+        whose = "another browser's" if str(top.author).startswith(BROWSER_AUTHOR) else "another tab's"
+        parts.append(f"Last edit: {who(top)} ({whose})")
     if state.redo is not None and (author is None or state.redo.author not in others):
         parts.append(f"Redo: {who(state.redo)}")
     return "  \n".join(parts)
