@@ -162,8 +162,8 @@ def test_two_tabs_have_own_cursor_and_see_each_others_edits(browser, tab: Tab, s
         other.shot(artifacts, "06-second-tab")
         # Undo is per tab (issue #19 bug 3): tab 1's Ctrl+Z takes back its own "absent" on 40, not tab 2's
         # newer box on 41, names it and goes to the frame; redo puts it back.
-        tab.page.get_by_text(re.compile(r"Last edit: box on frame 41 by browser-\S+ \(another browser's\)")).first.wait_for(
-            timeout=10000)
+        last_edit = re.compile(r"Last edit: box on frame 41 by browser-\S+ \(another browser's\)")
+        tab.page.get_by_text(last_edit).first.wait_for(timeout=10000)
         tab.press("Control+z")
         wait_for(lambda: (a := stored(server.home, 40)) is not None and a.box is not None, "tab 1's edit undone")
         assert stored(server.home, 41).origin is Origin.DRAWN
