@@ -490,6 +490,31 @@ def test_the_feedback_tab_has_each_measures_sliders_beside_its_plot_and_a_frame_
     assert all((np.asarray(p.data[-1]) > 0).sum() == 2 for p in feedback.plots)
 
 
+@pytest.mark.slow
+def test_the_feedback_tab_has_one_full_slider_ranges_toggle_for_all_its_folds(panels) -> None:
+    # Issue #19: one "Full slider ranges" box for the Feedback tab, not one per fold; it switches the
+    # sliders of every fold (λ0 in d_CD's, ε0 in d_D's) between their fine and declared ranges.
+    from app.tuning.feedback_panel import FeedbackPanel
+    from app.tuning.state import TuningState
+
+    view, _, _ = panels
+    state = TuningState(view.ctx)
+    view.ctx.on_close(state.close)
+    view.ctx.tuning = state
+    feedback = FeedbackPanel(view)
+    view.panels.append(feedback)
+    assert all(p.full_ranges is None for p in feedback.sliders)  # no fold has a box of its own
+    labels = [h.label for h in view.client.gui._gui_input_handle_from_uuid.values()  # noqa: SLF001
+              if getattr(h, "label", None) == "Full slider ranges"]
+    assert len(labels) == 1 and feedback.full_ranges.visible
+    lam0, eps0 = feedback.slider("feedback.lambda0_px"), feedback.slider("feedback.eps0_px")
+    assert (lam0.max, eps0.max) == (50.0, 100.0)
+    feedback.full_ranges.value = True
+    assert (lam0.max, eps0.max) == (500.0, 500.0)
+    feedback.full_ranges.value = False
+    assert (lam0.max, eps0.max) == (50.0, 100.0)
+
+
 def _click(button, view) -> None:
     """What viser does on a browser's click: the button's callbacks with an event naming the client."""
     for cb in button._impl.update_cb:  # noqa: SLF001 - no client in these tests to send the message

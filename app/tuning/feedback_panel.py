@@ -17,7 +17,7 @@ from viser import uplot
 from app.tuning import feedback_view as fv
 from app.tuning import params_model as pm
 from app.tuning.access import for_editors
-from app.tuning.params_panel import ParamsPanel
+from app.tuning.params_panel import ParamsPanel, full_ranges_hint
 from app.tuning.state import TuningEvent, TuningState
 from app.web import render
 from app.web.context import ClientView, Panel
@@ -70,6 +70,9 @@ class FeedbackPanel(Panel):
         self.run_btn = gui.add_button("Run (the Tune tab's start frame)", color="green", disabled=self.viewer,
                                       hint="The start frame and box are the Tune tab's. Once a run exists, a "
                                            "slider change re-runs by itself (Tune: Re-run on every change).")
+        # One "Full slider ranges" toggle for every fold's sliders (shown where a slider starts on a fine range).
+        self.full_ranges = gui.add_checkbox("Full slider ranges", initial_value=False, visible=False)
+        self.full_ranges.on_update(lambda _: [p.set_full_ranges(bool(self.full_ranges.value)) for p in self.sliders])
         # The measure folders (sliders + plot) and the γ fold, rebuilt when the tracker's params type
         # changes; they keep their place in the tab through their viser order.
         self.plots: list[Any] = []
@@ -158,7 +161,8 @@ class FeedbackPanel(Panel):
         self._params_type = type(params)
         prefix = pm.inside(type(params), FeedbackParams)
         kw: dict[str, Any] = {"on_change": self._param_changed, "editable": not self.viewer,
-                              "on_error": lambda msg: self.view.notify_error("Parameter rejected", msg)}
+                              "on_error": lambda msg: self.view.notify_error("Parameter rejected", msg),
+                              "range_toggle": False, "full_ranges": bool(self.full_ranges.value)}
         for k, m in enumerate(fbk.MEASURES):
             unit = f" [{m.unit}]" if m.unit else ""
             folder = gui.add_folder(f"{m.name}{unit} — {', '.join(m.symbols())}", expand_by_default=True,
@@ -182,6 +186,10 @@ class FeedbackPanel(Panel):
             with folder:
                 self.sliders.append(ParamsPanel(gui, params, only=[f.path for f in gamma], title=None, **kw))
             self._tune_folders.append(folder)
+        fine = [r for panel in self.sliders for r in panel.fine_ranges()]
+        if fine:
+            self.full_ranges.hint = full_ranges_hint(fine)
+        self.full_ranges.visible = bool(fine)
 
     def _param_changed(self, field: Any, params: Any) -> None:
         # ParamsPanel refuses a viewer's edit itself (it puts the presenter's value back).

@@ -20,6 +20,13 @@ ChangeCallback = Callable[["pm.ParamField | None", Any], None]
 ErrorCallback = Callable[[str], None]
 
 
+def full_ranges_hint(fine: Sequence[tuple[pm.ParamField, tuple[float, float]]]) -> str:
+    """The "Full slider ranges" checkbox's hint, naming the first fine range (``ParamsPanel.fine_ranges``)."""
+    f, (lo, hi) = fine[0]
+    return (f"Sliders start on a fine range around their value ({f.label}: {lo:g}…{hi:g} of the "
+            f"declared {f.full_range[0]:g}…{f.full_range[1]:g}). Tick for the declared ranges.")
+
+
 class ParamsPanel:
     """Widgets for every leaf of ``params_type``, built in the caller's current GUI container.
 
@@ -34,6 +41,9 @@ class ParamsPanel:
             group folders: the Feedback tab's sliders beside the plot they move.
         expand: whether the root folder starts open.
         title: the root folder's title; None puts the widgets in the caller's current container.
+        range_toggle: False: no "Full slider ranges" checkbox of its own; the caller shows one for
+            several panels and calls :meth:`set_full_ranges` (the Feedback tab's folds).
+        full_ranges: with ``range_toggle=False``, whether the sliders start on their declared ranges.
 
     Sliders whose default sits far below the declared maximum start on a fine range
     (:meth:`~app.tuning.params_model.ParamField.slider_range`); the panel's "Full slider ranges"
@@ -55,6 +65,8 @@ class ParamsPanel:
         open_groups: set[tuple[str, ...]] | None = None,
         only: Sequence[str] | None = None,
         expand: bool = True,
+        range_toggle: bool = True,
+        full_ranges: bool = False,
     ) -> None:
         self._gui = gui
         self._params = initial
@@ -73,6 +85,8 @@ class ParamsPanel:
         self._flat = only is not None
         self._expand = expand
         self.full_ranges: Any = None  # the "Full slider ranges" checkbox, where a slider has a fine range
+        self._range_toggle = range_toggle
+        self._full = full_ranges  # the caller's toggle (range_toggle=False)
         self._handles: dict[str, Any] = {}
         self._lock = threading.RLock()
         self._suspend = 0  # > 0 while the panel itself writes widget values
@@ -111,7 +125,21 @@ class ParamsPanel:
     @property
     def full(self) -> bool:
         """Whether the sliders span their declared ranges (else the fine ones, where a field has one)."""
+        if not self._range_toggle:
+            return self._full
         return self.full_ranges is None or bool(self.full_ranges.value)
+
+    def fine_ranges(self) -> list[tuple[pm.ParamField, tuple[float, float]]]:
+        """The sliders that start on a fine range (narrower than the declared one), with that range."""
+        fine = [(f, f.slider_range(pm.widget_value(f, self._params))) for f in self.fields
+                if f.kind is pm.WidgetKind.SLIDER]
+        return [(f, r) for f, r in fine if r != f.full_range]
+
+    def set_full_ranges(self, full: bool) -> None:
+        """The caller's "Full slider ranges" toggle (``range_toggle=False``): every slider to its
+        declared (``full``) or its fine range."""
+        self._full = bool(full)
+        self._apply_ranges()
 
     def handle(self, path: str) -> Any:
         """The widget of one field (tests and the presenter follow logic)."""
@@ -132,15 +160,10 @@ class ParamsPanel:
         # opened in field order so the layout follows the dataclasses.
         self._root = None if self._title is None else self._gui.add_folder(self._title, expand_by_default=self._expand)
         with self._root if self._root is not None else ExitStack():
-            fine = [(f, f.slider_range(pm.widget_value(f, self._params))) for f in self.fields
-                    if f.kind is pm.WidgetKind.SLIDER]
-            fine = [(f, r) for f, r in fine if r != f.full_range]
-            if fine:
-                f, (lo, hi) = fine[0]
-                self.full_ranges = self._gui.add_checkbox(
-                    "Full slider ranges", initial_value=False,
-                    hint=f"Sliders start on a fine range around their value ({f.label}: {lo:g}…{hi:g} of the "
-                         f"declared {f.full_range[0]:g}…{f.full_range[1]:g}). Tick for the declared ranges.")
+            fine = self.fine_ranges()
+            if fine and self._range_toggle:
+                self.full_ranges = self._gui.add_checkbox("Full slider ranges", initial_value=False,
+                                                          hint=full_ranges_hint(fine))
                 self.full_ranges.on_update(lambda _: self._apply_ranges())
             if self._flat:
                 for f in self.fields:

@@ -401,8 +401,13 @@ def test_tuning_in_the_feedback_tab_beside_its_plots(browser, tuning_server, art
     label = "λ0 lambda0 [px]"
     _row(page, label).wait_for(timeout=10_000)  # λ0's slider is in this tab, over the d_CD plot
     assert _slider_max(page, label) == 50.0  # 10 px of the declared 0…500
-    page.locator("label:visible", has_text="Full slider ranges").first.click()
+    eps0 = "ε0 eps0 [px]"
+    assert _slider_max(page, eps0) == 100.0  # in the d_D fold
+    toggles = page.locator("label:visible", has_text="Full slider ranges")
+    assert toggles.count() == 1  # one for the tab, not one per fold
+    toggles.first.click()
     wait_for(lambda: _slider_max(page, label) == 500.0, "λ0's slider on its declared range")
+    wait_for(lambda: _slider_max(page, eps0) == 500.0, "ε0's slider (another fold) on its declared range too")
     assert page.locator("text=/CT's sampling radius/ >> visible=true").count() == 1
     time.sleep(0.8)
     strip_before = _timeline_png(page)
