@@ -6,6 +6,7 @@ tab hands to viser, so the assertions are on the pixels that would be sent.
 
 from __future__ import annotations
 
+import re
 import threading
 from types import SimpleNamespace
 
@@ -600,6 +601,81 @@ def test_propagation_shows_frames_done_and_cancel_keeps_the_proposals_so_far(pan
     assert f"**4 / {N - 1}** frames (frame 4)" in seen[-1][3]
     assert [p.index for p in panel.result.proposals] == [1, 2, 3, 4] and panel.result.cancelled
     assert "4** proposals" in panel.info.content and not panel.run.disabled and not panel.stop.visible
+
+
+def test_depth_readout_follows_the_hovering_pointer_through_the_zoom_region(panels) -> None:
+    # Issue #19: the depth in metres under the hovering pointer (not only a click), at the frame pixel
+    # the tab shows there, so a wheel-zoomed view reads the pixel magnified under the pointer.
+    from app.web.timeline_panel import DEPTH_IDLE, TimelinePanel
+
+    view, player, _ = panels
+    timeline = TimelinePanel(view)
+    view.panels.append(timeline)
+    view.set_canvas(1400.0, 700.0)
+    view.goto(2)
+    _wait(lambda: view.view is not None, "the first image")
+    ramp = _depth(2)[0]  # columns 0.6 … 4.0 m, the same on every row outside the hole
+
+    def reading() -> tuple[int, int, float]:
+        m = re.fullmatch(r"Depth at \((\d+), (\d+)\): \*\*(\d+\.\d{3}) m\*\*", timeline.depth.content)
+        assert m, timeline.depth.content
+        return int(m[1]), int(m[2]), float(m[3])
+
+    u, v = 0.3, 0.45  # on the colour half
+    x, y, half = render.canvas_to_frame(u, v, view.view, view.letterbox)
+    assert half == 0
+    player.pointer.handle(f"move {u} {v} #1")  # as the page script sends a hover
+    rx, ry, d = reading()
+    assert (rx, ry) == (int(x), int(y)) and d == pytest.approx(ramp[int(x)], abs=0.002)
+    player.pointer.handle("wheel 0.3 0.45 -300;move 0.1 0.5 #2")  # zoomed in, then hovered elsewhere
+    zx, zy, half = render.canvas_to_frame(0.1, 0.5, view.view, view.letterbox)
+    assert view.free_view is not None and half == 0
+    rx, ry, d = reading()
+    assert (rx, ry) == (int(zx), int(zy)) and d == pytest.approx(ramp[int(zx)], abs=0.002)
+    full_x, _, _ = render.canvas_to_frame(0.1, 0.5, render.View.full(W, H), view.letterbox)
+    assert abs(zx - full_x) > 5  # the zoom region's pixel, not the whole frame's at that canvas point
+    player.pointer.handle("out #4")  # the pointer left the canvas
+    assert timeline.depth.content == DEPTH_IDLE
+
+
+def test_hover_is_coalesced_one_call_at_a_time_latest_position_last() -> None:
+    # viser runs the channel's callbacks on its thread pool: hovers arriving while a readout runs must
+    # not occupy more threads (the hotkeys' callbacks share that pool); the newest position always lands.
+    import time as _time
+
+    from app.web import pointer
+
+    seen: list[tuple[float, float] | None] = []
+    busy = threading.Semaphore(1)
+    overlapped: list[bool] = []
+
+    def on_hover(uv) -> None:
+        if not busy.acquire(blocking=False):
+            overlapped.append(True)
+            return
+        try:
+            _time.sleep(0.01)
+            seen.append(uv)
+        finally:
+            busy.release()
+
+    class _Gui:
+        def add_text(self, *_a, **_k):
+            return SimpleNamespace(on_update=lambda fn: fn, value="", remove=lambda: None)
+
+        def add_html(self, *_a, **_k):
+            return SimpleNamespace(remove=lambda: None)
+
+    ch = pointer.PointerChannel(_Gui(), on_wheel=lambda *a: None, on_pan=lambda *a: None, on_error=print,
+                                on_hover=on_hover)
+    threads = [threading.Thread(target=ch.handle, args=(f"move 0.{i:02d} 0.5 #{i}",)) for i in range(1, 41)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    ch.handle("move 0.99 0.5 #99")
+    assert not overlapped
+    assert seen[-1] == (0.99, 0.5) and len(seen) < 41  # coalesced: fewer readouts than messages
 
 
 def test_wheel_zoom_at_the_pointer_pan_and_whole_frame_in_a_tab(panels) -> None:

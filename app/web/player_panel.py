@@ -45,8 +45,11 @@ class PlayerPanel(Panel):
                                          hint="Undo the wheel zoom and the pan (and the M zoom).")
         self._free: pointer.FreeZoom | None = None  # this tab's wheel-zoomed region, if any
         self._pointer_lock = threading.Lock()
+        # Called with the pointer's canvas position as it hovers (None when it leaves): the depth readout.
+        self.hover_listeners: list[Callable[[pointer.Hover], None]] = []
         self.pointer = pointer.PointerChannel(gui, on_wheel=self.wheel, on_pan=self.pan,
-                                              on_error=lambda err: view.notify_error("Zoom", err))
+                                              on_error=lambda err: view.notify_error("Zoom", err),
+                                              on_hover=lambda uv: [fn(uv) for fn in list(self.hover_listeners)])
         steps = {"First": -10**9, "−10": -10, "◀": -1, "▶": 1, "+10": 10, "Last": 10**9}
 
         @self.buttons.on_click

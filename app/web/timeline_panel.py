@@ -1,6 +1,7 @@
 """The labelling timeline: every frame's label as a coloured strip under the image, clicked to jump there,
 and how much of the session is labelled ("44 / 100 labelled"), as CVAT / DarkLabel show it; and the
-depth readout (a click on the image gives the depth in metres there) with the depth picture's colour bar.
+depth readout (the depth in metres at the frame pixel under the pointer as it hovers, through the zoom
+region shown; a click reads it too) with the depth picture's colour bar.
 
 The strip is the tab's band (:attr:`ClientView.band`, drawn by :func:`app.web.render.compose` under the
 colour|depth halves); when the Feedback tab also has a band, the two share it (this one on top).
@@ -18,6 +19,7 @@ import numpy as np
 
 from app.web import render
 from app.web.context import ClientView, Panel
+from app.web.player_panel import player_of
 from sessions.store.types import Annotation, Origin
 
 # Per-frame state codes, and their colours in the strip (RGB, like the composite).
@@ -142,9 +144,12 @@ def depth_at(depth_m: np.ndarray | None, x: float, y: float) -> float | None:
     return d if d > 0 and math.isfinite(d) else None
 
 
+DEPTH_IDLE = "Depth: point at the image for the depth under the pointer"
+
+
 def depth_text(depth_m: np.ndarray | None, x: float, y: float) -> str:
     d = depth_at(depth_m, x, y)
-    where = f"({x:.0f}, {y:.0f})"
+    where = f"({math.floor(x)}, {math.floor(y)})"  # the pixel read (rounding could name its neighbour)
     if depth_m is None:
         return f"Depth at {where}: this sequence has no depth"
     return f"Depth at {where}: **{d:.3f} m**" if d is not None else f"Depth at {where}: no reading"
@@ -159,8 +164,9 @@ class TimelinePanel(Panel):
         self.progress = gui.add_markdown("")
         self.legend = gui.add_html(f'<div style="font-size:0.8em;padding:0 0.6em">{legend_html()} '
                                    "— the strip under the image; click it to go to a frame</div>")
-        # Depth readout: click a point of either half (the browser reports no hover to the server).
-        self.depth = gui.add_markdown("Depth: click the image for the depth under the pointer")
+        # Depth readout: the pixel under the pointer (hover, forwarded by the player's page script; a click too).
+        self.depth = gui.add_markdown(DEPTH_IDLE)
+        self._hover: tuple[float, float] | None = None
         self.colour_bar = gui.add_image(depth_colour_bar(), label=f"depth {DEPTH_NEAR_M:g} m … {DEPTH_FAR_M:g} m",
                                         format="png")
         self._lock = threading.Lock()
@@ -173,6 +179,9 @@ class TimelinePanel(Panel):
         if view.band is not None:
             self.other_band = view.band
         view.band = self.band
+        player = player_of(view)  # a viewer's tab has none: its readout follows clicks only
+        if player is not None:
+            player.hover_listeners.append(self.hover)
 
         @view.client.scene.on_click()  # plain click only: shift-click is the Annotate corner move
         def _(ev: Any) -> None:
@@ -249,15 +258,32 @@ class TimelinePanel(Panel):
         return int(min(max(math.floor(u * n), 0), n - 1))
 
     def read_depth(self, uv: tuple[float, float]) -> None:
-        """The depth under a click on the colour or the depth half (the same pixel of the frame)."""
+        """The depth under a canvas point on the colour or the depth half (the same pixel of the frame),
+        mapped through the view the tab shows (the zoom region)."""
         v = self.view
         if v.view is None or v.letterbox is None or v.ctx.frames is None:
             return
         x, y, half = render.canvas_to_frame(uv[0], uv[1], v.view, v.letterbox)
-        if half < 0:
+        text = DEPTH_IDLE
+        if half >= 0:
+            entry = v.ctx.frames.get(v.index)
+            text = depth_text(entry.depth_m, x, y)
+        if self.depth.content != text:  # a still pointer sends nothing to the page
+            self.depth.content = text
+
+    def hover(self, uv: tuple[float, float] | None) -> None:
+        """The pointer moved over the canvas (or left it: None)."""
+        self._hover = uv
+        if uv is None:
+            if self.depth.content != DEPTH_IDLE:
+                self.depth.content = DEPTH_IDLE
             return
-        entry = v.ctx.frames.get(v.index)
-        self.depth.content = depth_text(entry.depth_m, x, y)
+        self.read_depth(uv)
+
+    def on_frame(self) -> None:
+        # Stepping with the pointer resting on the image: the readout is this frame's depth there.
+        if self._hover is not None:
+            self.read_depth(self._hover)
 
     # -- updates ----------------------------------------------------------------------------------------
     def on_annotations(self) -> None:

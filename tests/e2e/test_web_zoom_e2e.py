@@ -53,8 +53,11 @@ def test_wheel_zooms_at_the_pointer_right_drag_pans_and_r_shows_the_whole_frame(
         tab.page.mouse.down(button="right")
         tab.page.mouse.move(px - 120, py, steps=8)
         tab.page.mouse.up(button="right")
-        wait_for(lambda: (r := _region(tab)) is not None and r[0] > x0 + 20, "the region to pan right")
-        panned = _region(tab)
+        # The whole drag arrives: 120 css px of the view, at its scale in frame px (viser's GUI sender keeps
+        # one message per 50 ms and replaces a waiting one, so unbatched pan steps were lost on the way).
+        moved = 120 / ((ux - bx) / (x1 - x0))
+        panned = wait_for(lambda: (r := _region(tab)) is not None and abs(r[0] - x0 - moved) <= 4 and r,
+                          f"the region to pan right by {moved:.0f} px (shows {_region(tab)})")
         assert panned[1] - panned[0] == x1 - x0 and panned[2] == y0  # same size, same rows
         # A box drawn in the zoomed view is stored in frame pixels of the region shown. The drag's last pan
         # events may still be on their way (seen under load: the region read here moved on by 11 px), but the
