@@ -678,6 +678,44 @@ def test_hover_is_coalesced_one_call_at_a_time_latest_position_last() -> None:
     assert seen[-1] == (0.99, 0.5) and len(seen) < 41  # coalesced: fewer readouts than messages
 
 
+def test_presenter_mode_viewers_show_the_presenters_zoom_and_pan(panels) -> None:
+    # Issue #19: in presenter mode the viewers follow the presenter's wheel zoom, pan, M zoom and R,
+    # not only the frame; without presenter mode another tab's zoom is its own.
+    from app.tuning.access import follow_presenters
+
+    view, player, _ = panels
+    ctx = view.ctx.server
+    ctx.client_is_viewer = lambda client: client.client_id == 8
+    viewer_client = _Client()
+    viewer_client.client_id = 8
+    viewer = ClientView(ctx, viewer_client)  # type: ignore[arg-type]
+    assert viewer.is_viewer and not view.is_viewer
+    ctx.views.update({7: view, 8: viewer})
+    follow_presenters(ctx)
+    ctx.presenter_mode = True
+    for v in (view, viewer):
+        v.set_canvas(1400.0, 700.0)
+    view.goto(2)
+    _wait(lambda: viewer.index == 2 and viewer.view is not None, "the viewer to follow to frame 2")
+    ctx.presenter_mode = False
+    player.pointer.handle("wheel 0.3 0.45 -200 #1")
+    assert view.free_view is not None and viewer.free_view is None  # not presenting: the tab's own zoom
+    player.whole_frame()
+    ctx.presenter_mode = True
+    player.pointer.handle("wheel 0.3 0.45 -200 #2")
+    assert viewer.free_view == view.free_view is not None
+    assert viewer.view == view.view  # what the viewer's last image was drawn with: the presenter's region
+    player.pointer.handle("pan -0.05 0.0 #3")
+    assert viewer.view == view.view and viewer.view.region[0] > 0
+    player.zoom.value = True  # M
+    assert viewer.zoom and viewer.free_view is None and viewer.view == view.view
+    player.whole_frame()  # R
+    assert viewer.view == view.view == render.View.full(W, H)
+    sent = len(viewer_client.scene.images)
+    player.pointer.handle("pan 0.1 0.1 #4")  # nothing to pan on the whole frame: no re-send to viewers
+    assert len(viewer_client.scene.images) == sent
+
+
 def test_wheel_zoom_at_the_pointer_pan_and_whole_frame_in_a_tab(panels) -> None:
     # Issue #19 zoom/pan, server side: the page script's messages (app.web.pointer) zoom the tab's
     # view about the frame point under the pointer, pan it, and R / the button bring the frame back.

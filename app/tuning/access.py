@@ -8,7 +8,8 @@
   no server-side handler that edits runs for a viewer's connection; hiding widgets would not be
   enough, since a client can send any message.
 * Presenter mode (on when a viewer token is configured): an editor's cursor move moves every
-  viewer's cursor, and the session an editor opens opens in every viewer's tab.
+  viewer's cursor, an editor's zoom and pan show the same region in every viewer's tab, and the
+  session an editor opens opens in every viewer's tab.
 """
 
 from __future__ import annotations
@@ -68,23 +69,50 @@ def install(ctx: AppContext, server: Any) -> None:
     policy = auth.policy_of(server)
     ctx.presenter_mode = policy is not None and policy.viewer_token is not None
 
-    def follow(ev: Event) -> None:
+    follow_presenters(ctx)
+
+
+def follow_presenters(ctx: AppContext) -> None:
+    """Presenter mode: every viewer's tab shows what an editor's tab shows — its frame, its view of
+    the frame (wheel zoom, pan, the M zoom) and its session. Does nothing while ``ctx.presenter_mode``
+    is off."""
+
+    def viewers_of(ev: Event) -> list[ClientView]:
         src = ev.view
         if src is None or not ctx.presenter_mode or src.is_viewer:
-            return
-        for v in list(ctx.views.values()):
-            if v is not src and v.is_viewer and v.index != src.index:
+            return []
+        return [v for v in list(ctx.views.values()) if v is not src and v.is_viewer]
+
+    def same_view(src: ClientView, v: ClientView) -> bool:
+        """Give ``v`` the region ``src`` shows, if both show one session (a region is in its frames' px);
+        whether it changed."""
+        if v.ctx.session_name != src.ctx.session_name or (v.free_view, v.zoom) == (src.free_view, src.zoom):
+            return False
+        v.free_view, v.zoom = src.free_view, src.zoom
+        return True
+
+    def follow(ev: Event) -> None:
+        src = ev.view
+        for v in viewers_of(ev):
+            moved = same_view(src, v)  # a viewer that joined since the last zoom gets it with the next step
+            if v.index != src.index:
                 v.goto(src.index)
+            elif moved:
+                v.request_redraw()
 
     ctx.bus.subscribe(Topic.FRAME_CHANGED, follow)
 
+    def follow_view(ev: Event) -> None:
+        for v in viewers_of(ev):
+            if same_view(ev.view, v):
+                v.request_redraw()
+
+    ctx.bus.subscribe(Topic.VIEW_CHANGED, follow_view)
+
     def follow_session(ev: Event) -> None:
         # Presenter mode is the one place where one tab's session moves other tabs: the viewers'.
-        src = ev.view
-        if src is None or not ctx.presenter_mode or src.is_viewer:
-            return
-        for v in list(ctx.views.values()):
-            if v is not src and v.is_viewer and v.ctx.session_name != ev.data:
+        for v in viewers_of(ev):
+            if v.ctx.session_name != ev.data:
                 v.ctx.open_session(ev.data)
 
     ctx.bus.subscribe(Topic.SESSION_CHANGED, follow_session)

@@ -21,6 +21,9 @@ class Topic(enum.Enum):
     ANNOTATION_CHANGED = "annotation-changed"
     RUN_UPDATED = "run-updated"
     SESSION_CHANGED = "session-changed"
+    # A tab's view of the frame changed (wheel zoom, pan, the M zoom, back to the whole frame);
+    # ``event.view`` is the tab. Presenter mode makes the viewers show the same region.
+    VIEW_CHANGED = "view-changed"
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ from typing import Any
 
 from app.web import pointer, render
 from app.web.context import ClientView, Panel
+from app.web.events import Event, Topic
 from sessions.store.types import Origin
 from tracker.types import BoxXYWH
 
@@ -86,6 +87,7 @@ class PlayerPanel(Panel):
             self.reset_view.disabled = view.free_view is None and not view.zoom
             view.request_redraw()
             self.on_frame()  # the status line names the region shown
+            self._view_changed()
 
         @self.enhanced.on_update
         def _(_) -> None:
@@ -162,6 +164,11 @@ class PlayerPanel(Panel):
         if redraw:
             v.request_redraw()
             self.on_frame()  # the status line names the region shown
+            self._view_changed()
+
+    def _view_changed(self) -> None:
+        """Tell the other tabs (presenter mode: the viewers show the same region)."""
+        self.view.ctx.bus.publish(Event(Topic.VIEW_CHANGED, view=self.view))
 
     def toggle_play(self) -> None:
         # Space on a focused Play button is both a click and the hotkey: one toggle, not two.

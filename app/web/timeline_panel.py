@@ -145,6 +145,7 @@ def depth_at(depth_m: np.ndarray | None, x: float, y: float) -> float | None:
 
 
 DEPTH_IDLE = "Depth: point at the image for the depth under the pointer"
+DEPTH_CLICK = "Depth: click the image for the depth there"
 
 
 def depth_text(depth_m: np.ndarray | None, x: float, y: float) -> str:
@@ -165,7 +166,9 @@ class TimelinePanel(Panel):
         self.legend = gui.add_html(f'<div style="font-size:0.8em;padding:0 0.6em">{legend_html()} '
                                    "— the strip under the image; click it to go to a frame</div>")
         # Depth readout: the pixel under the pointer (hover, forwarded by the player's page script; a click too).
-        self.depth = gui.add_markdown(DEPTH_IDLE)
+        player = player_of(view)  # a viewer's tab has none (no page script): its readout follows clicks only
+        self._idle = DEPTH_IDLE if player is not None else DEPTH_CLICK
+        self.depth = gui.add_markdown(self._idle)
         self._hover: tuple[float, float] | None = None
         self.colour_bar = gui.add_image(depth_colour_bar(), label=f"depth {DEPTH_NEAR_M:g} m … {DEPTH_FAR_M:g} m",
                                         format="png")
@@ -179,7 +182,6 @@ class TimelinePanel(Panel):
         if view.band is not None:
             self.other_band = view.band
         view.band = self.band
-        player = player_of(view)  # a viewer's tab has none: its readout follows clicks only
         if player is not None:
             player.hover_listeners.append(self.hover)
 
@@ -264,7 +266,7 @@ class TimelinePanel(Panel):
         if v.view is None or v.letterbox is None or v.ctx.frames is None:
             return
         x, y, half = render.canvas_to_frame(uv[0], uv[1], v.view, v.letterbox)
-        text = DEPTH_IDLE
+        text = self._idle
         if half >= 0:
             entry = v.ctx.frames.get(v.index)
             text = depth_text(entry.depth_m, x, y)
@@ -275,8 +277,8 @@ class TimelinePanel(Panel):
         """The pointer moved over the canvas (or left it: None)."""
         self._hover = uv
         if uv is None:
-            if self.depth.content != DEPTH_IDLE:
-                self.depth.content = DEPTH_IDLE
+            if self.depth.content != self._idle:
+                self.depth.content = self._idle
             return
         self.read_depth(uv)
 

@@ -1,0 +1,74 @@
+"""Presenter mode in a real browser: a viewer's tab shows the presenter's wheel zoom and pan (issue #19).
+
+Both tabs have the same window size, so once the viewer follows, its canvas shows the same picture as
+the presenter's; what is compared is the two canvases' pixels as the browser drew them.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from .ui import Tab, wait_for
+
+pytestmark = pytest.mark.browser
+
+TOKEN, VIEWER = "presenter-zoom-1234", "viewer-zoom-5678"
+ZOOM = re.compile(r"Zoom: x (\d+)–(\d+), y (\d+)–(\d+)")
+NOTES = Path("/work/notes")  # where the helper's screenshots go when it exists (not in CI)
+
+
+def _canvas(tab: Tab) -> np.ndarray:
+    tab.close_notifications()  # a toast over the canvas is in the screenshot
+    png = tab.canvas.screenshot(timeout=60_000)
+    return cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE).astype(np.float32)
+
+
+def _diff(a: np.ndarray, b: np.ndarray) -> float:
+    if a.shape != b.shape:
+        return 255.0
+    return float(np.abs(a - b).mean())
+
+
+def test_a_viewer_shows_the_presenters_zoom_and_pan(browser, start_server, demo_home, artifacts: Path) -> None:
+    srv = start_server(demo_home, "--token", TOKEN, "--viewer-token", VIEWER)
+    try:
+        presenter = Tab(browser, srv.url)
+        viewer = Tab(browser, srv.url.split("?")[0] + f"?token={VIEWER}")
+        assert viewer.page.get_by_text(re.compile(r"View only")).count() > 0
+        presenter.goto_frame(40)
+        viewer.wait_frame(40)
+        (whole,) = wait_for(lambda: _diff(img := _canvas(viewer), _canvas(presenter)) < 4 and (img,),
+                            "the viewer's canvas to show the presenter's frame", timeout_s=60)
+        # The presenter zooms with the wheel: the viewer's canvas becomes the presenter's zoomed picture.
+        px, py = presenter.frame_to_css(200, 300)
+        presenter.page.mouse.move(px, py)
+        presenter.page.mouse.wheel(0, -300)
+        wait_for(lambda: ZOOM.search(presenter.status_text()), "the presenter's status to name the zoomed region")
+        (zoomed,) = wait_for(lambda: _diff(img := _canvas(viewer), whole) > 8 and _diff(img, _canvas(presenter)) < 4
+                             and (img,), "the viewer's canvas to show the presenter's zoomed view", timeout_s=60)
+        try:
+            viewer.shot(artifacts, "presenter-zoom-viewer")
+            if NOTES.is_dir():
+                shutil.copy(artifacts / "e2e-presenter-zoom-viewer.png", NOTES / "web5-presenter-zoom-viewer.png")
+        except Exception:  # noqa: BLE001 - best-effort on a loaded machine
+            pass
+        # A right-drag pan too.
+        presenter.page.mouse.down(button="right")
+        presenter.page.mouse.move(px - 150, py, steps=8)
+        presenter.page.mouse.up(button="right")
+        wait_for(lambda: _diff(img := _canvas(viewer), zoomed) > 4 and _diff(img, _canvas(presenter)) < 4,
+                 "the viewer's canvas to follow the pan", timeout_s=60)
+        # R: the whole frame again, on both.
+        presenter.press("r")
+        wait_for(lambda: not ZOOM.search(presenter.status_text()), "R on the presenter's tab")
+        wait_for(lambda: _diff(_canvas(viewer), whole) < 4, "the viewer's canvas back on the whole frame", timeout_s=60)
+        viewer.close()
+        presenter.close()
+    finally:
+        srv.stop()
