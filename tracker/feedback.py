@@ -77,7 +77,7 @@ import enum
 import itertools
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import cast
 
 from tracker.feedback_params import FeedbackParams as FeedbackParams
 from tracker.feedback_params import HistReference as HistReference
@@ -139,9 +139,10 @@ class Measure:
     def thresholds(self, params: FeedbackParams) -> tuple[float, ...]:
         return tuple(float(getattr(params, b)) for b in self.bounds)
 
-    def value(self, measures: Any) -> float | None:
+    def value(self, measures: Evidence | FeedbackRecord) -> float | None:
         """This measure's value on an :class:`Evidence` or a :class:`FeedbackRecord`."""
-        return getattr(measures, self.field)  # type: ignore[no-any-return]
+        # getattr types as Any: ``field`` names a ``float | None`` field that both classes declare.
+        return cast("float | None", getattr(measures, self.field))
 
     def band(self, value: float | None, params: FeedbackParams) -> int:
         """The band ``value`` lands in (module docstring: half-open, ties and no value go up)."""

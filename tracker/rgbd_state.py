@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import overload
 
 import numpy as np
 
@@ -21,7 +21,6 @@ from tracker.vrv import VRVDetail
 
 __all__ = ["START", "XY", "Applied", "FusionState", "Measured", "dist", "ema", "feedback_record"]
 
-T = TypeVar("T")
 XY = tuple[float, float]
 
 # Before the first decision: Table 1's row 1 (base radius and noise, update, report).
@@ -98,9 +97,13 @@ def dist(a: XY | None, b: XY | None) -> float | None:
     return math.hypot(a[0] - b[0], a[1] - b[1])
 
 
-def ema(old: T | None, new: T, rate: float) -> T:
+@overload
+def ema(old: float | None, new: float, rate: float) -> float: ...
+@overload
+def ema(old: np.ndarray | None, new: np.ndarray, rate: float) -> np.ndarray: ...
+def ema(old: float | np.ndarray | None, new: float | np.ndarray, rate: float) -> float | np.ndarray:
     """Exponential moving average (floats or histograms); the first value starts it."""
-    return new if old is None else (1.0 - rate) * old + rate * new  # type: ignore[operator, return-value]
+    return new if old is None else (1.0 - rate) * old + rate * new
 
 
 def feedback_record(
