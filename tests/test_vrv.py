@@ -328,7 +328,7 @@ def test_invalid_pixels_never_vote(monkeypatch):
         trk.init(*scene.frames[0], scene.gt[0])
         region = trk._region(*scene.frames[1], scene.gt[1].centre, None)
         assert (region.mask == 0).sum() > 100
-        images = trk._weight_images(region)
+        images = trk._weights.images(region)
         assert all(not image[region.mask == 0].any() for image in images), object_depth_m
         assert all(image[region.mask > 0].any() for image in images)  # each one does weigh valid pixels
 
@@ -347,7 +347,7 @@ def test_weight_images_are_the_back_projected_log_likelihood(monkeypatch, satura
     model, background = args[0], args[1]
     sat = min(saturation, np.log(1.0 / params.delta))
     region = trk._region(*scene.frames[1], scene.gt[1].centre, None)
-    for feature, image in zip(trk._selected, trk._weight_images(region), strict=True):
+    for feature, image in zip(trk._weights.selected, trk._weights.images(region), strict=True):
         ll = log_likelihood(model[feature], background[feature], params.delta)
         per_grey = np.rint(255.0 * np.clip(ll, 0.0, sat) / sat)[trk.bank.depth_luts[feature]]
         per_grey[0] = 0

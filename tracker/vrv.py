@@ -39,40 +39,13 @@ Per frame:
 
    and the top N kept. ε (``variance_floor``) only keeps a perfectly separating feature (both
    variances 0) finite.
-
-**Candidate features (a deliberate RGB-D set).** Collins' 49 candidates are ``w₁R + w₂G + w₃B``,
-w ∈ {−2..2}, one per ± pair. The paper feeds VR-V the enhanced depth image; replicated into three
-channels, every one of the 49 collapses to ``±k·D`` and the selection degenerates (a test shows
-it). Instead each pixel is the vector ``x = (D, B, G, R)`` (D = enhanced depth grey) and:
-
-* ``FeatureSet.DEPTH`` (8): ``D`` over its full range, and **depth bands** — D zoomed into
-  [0,128), [64,192), [128,256) (width 128) and [0,64), [64,128), [128,192), [192,256) (width 64);
-  values outside a band saturate into its end bins. Because D is equalised, a band is a depth
-  *quantile* band of the search region, so a target occupying one slice of the depth distribution
-  is separated at a finer resolution than the plain D histogram gives.
-* ``FeatureSet.RGBD`` (60, default): the 8 depth features plus ``k·D + w_B·B + w_G·G + w_R·R`` with
-  k ∈ {1, 2}, w ∈ {−1, 0, 1}³ not all zero (52). Every candidate contains depth, so the tracker
-  stays a depth tracker (the colour tracker in ``rgbd`` is CT), while colour breaks ties where the
-  target touches a surface at its own depth, and texture keeps the window from sliding on a
-  uniform-depth target. ``tests/test_vrv.py`` checks that no candidate's bins are a function of
-  another's (so the 60 histograms are genuinely different), and the same for a selection.
-
-**Binning uses a fixed range per feature**, not Collins' per-frame min–max: a linear feature
-``w·x`` spans [255·Σmin(w,0), 255·Σmax(w,0)] and is cut into ``bins`` equal bins over that span;
-a band [lo, lo+width) into ``bins`` bins over the band. Per-frame min–max would move the bin edges
-whenever the search region's content changes, so the model learned on frame 1 would stop meaning
+**Candidate features** — depth bands and depth±colour combinations of ``x = (D, B, G, R)``, binned over a
+fixed range each — are :mod:`tracker.vrv_features`; the ranking (histograms, variance ratio) is
+:mod:`tracker.vrv_ranking`; the per-frame search (weight images, mean shift) :mod:`tracker.vrv_search`.
 the same thing. (The equalised D itself adapts per frame; that is the paper's enhancement.)
 
 **Scale.** VR-V keeps the box size it is given (``init``, :meth:`VRVTracker.resize`); ``rgbd`` sets
 it from the reported target depth (size ∝ 1/depth).
-
-**Speed.** Per frame the work is on the search region only: its enhancement, a LUT per depth
-feature or an int16 sum plus a 16-bit LUT per depth+colour feature, N mean shifts. A region above
-``max_region_px`` pixels (a big box) is sampled every s-th row and column, so the cost is bounded
-whatever the box size. Ranking all candidates runs over a ``rank_stride_px`` subsample of the box
-and ring once every ``rerank_every`` frames. No BLAS call sits on the per-frame path (a threaded
-matrix product stalled badly on a shared machine). Measure with
-``ctrack bench --scenario book --trackers vrv`` or ``pytest tests/test_vrv_bench.py --benchmark-enable``.
 
 **No depth at the start.** If the initial box has no depth reading the features cannot be ranked:
 ``init`` reports the given box with no features, the following steps report ``no_measurement``
@@ -87,9 +60,6 @@ velocity dropped, so a long gap cannot carry the search region away for good.
 
 from __future__ import annotations
 
-import enum
-import itertools
-import statistics
 from dataclasses import dataclass
 
 import cv2
@@ -98,9 +68,9 @@ import numpy as np
 from tracker.depth import (
     DepthEnhanceParams,
     EqualiseRegion,
+    apply_lut,
     box_slices,
     check_depth,
-    apply_lut,
     enhance_masked,
     equalise_masked,
     fine_levels_masked,
@@ -113,61 +83,21 @@ from tracker.kalman import CentreKalman, KalmanParams
 from tracker.params import param, validate
 from tracker.registry import TrackerSpec, register
 from tracker.types import BoxXYWH, StepResult, Tracker
+from tracker.vrv_features import Feature, FeatureBank, FeatureSet, candidate_features
+from tracker.vrv_ranking import (
+    class_histograms,
+    histograms,
+    log_likelihood,
+    rank_features,
+    smoothing_matrix,
+    variance_ratio,
+)
+from tracker.vrv_search import SearchRegion, WeightLUTs, mean_shift
 
-_CHANNELS = ("D", "B", "G", "R")  # order of the per-pixel vector x; colour is OpenCV's BGR
-_GREY_MAX = 255.0
-_DEPTH_ONLY = (1, 0, 0, 0)  # weights of a feature that is a function of D alone
-# (lo, width) of the depth bands on the enhanced grey: width 128 at half-overlapping offsets, width 64 tiling.
-_DEPTH_BANDS = ((0, 128), (64, 128), (128, 128), (0, 64), (64, 64), (128, 64), (192, 64))
-
-
-class FeatureSet(enum.Enum):
-    """Which candidate features VR-V ranks (see the module docstring)."""
-
-    DEPTH = "depth"  # depth only: D and depth bands (8)
-    RGBD = "rgbd"  # depth bands + k·D ± colour channels (60)
-
-
-@dataclass(frozen=True)
-class Feature:
-    """One candidate: ``bin = clip(floor((w·x − lo) · bins / width), 0, bins − 1)``, x = (D, B, G, R)."""
-
-    name: str
-    weights: tuple[int, int, int, int]
-    lo: float
-    width: float
-
-
-def _linear_feature(weights: tuple[int, int, int, int]) -> Feature:
-    terms = []
-    for w, ch in zip(weights, _CHANNELS, strict=True):
-        if w == 0:
-            continue
-        mag = "" if abs(w) == 1 else str(abs(w))
-        terms.append(("-" if w < 0 else "+") + mag + ch)
-    name = "".join(terms).lstrip("+")
-    lo = _GREY_MAX * sum(min(w, 0) for w in weights)
-    # +1: values are integers in [lo, hi], so hi itself must fall inside the last bin.
-    width = _GREY_MAX * sum(abs(w) for w in weights) + 1.0
-    return Feature(name, weights, lo, width)
-
-
-def _band_feature(lo: int, width: int) -> Feature:
-    return Feature(f"D[{lo}:{lo + width})", (1, 0, 0, 0), float(lo), float(width))
-
-
-def candidate_features(kind: FeatureSet) -> tuple[Feature, ...]:
-    """The candidate set ``kind`` (module docstring): DEPTH (8) or RGBD (60)."""
-    depth = (_linear_feature((1, 0, 0, 0)),) + tuple(_band_feature(lo, width) for lo, width in _DEPTH_BANDS)
-    if kind is FeatureSet.DEPTH:
-        return depth
-    mixed = tuple(
-        _linear_feature((k, colour[0], colour[1], colour[2]))
-        for k in (1, 2)
-        for colour in itertools.product((-1, 0, 1), repeat=3)
-        if any(colour)
-    )
-    return depth + mixed
+__all__ = [
+    "Feature", "FeatureBank", "FeatureSet", "VRVDetail", "VRVParams", "VRVTracker", "candidate_features",
+    "class_histograms", "histograms", "log_likelihood", "rank_features", "smoothing_matrix", "variance_ratio",
+]
 
 
 @dataclass(frozen=True)
@@ -314,170 +244,6 @@ class VRVDetail:
     """True when the features were re-ranked on this frame."""
 
 
-@dataclass(frozen=True)
-class _Region:
-    """A rectangle of the frame sampled every ``stride`` px, enhanced: (x0, y0) its top-left in the frame, px.
-
-    Region pixel (r, c) is frame pixel (y0 + stride·r, x0 + stride·c).
-    """
-
-    x0: int
-    y0: int
-    stride: int
-    grey: np.ndarray  # h×w uint8 enhanced depth, 0 = no reading
-    mask: np.ndarray  # h×w uint8, 255 = has a reading
-    colour: np.ndarray  # h×w×3 uint8 BGR (a view of the frame)
-
-    def to_region(self, x: float, y: float) -> tuple[float, float]:
-        """Region coordinates of frame point (x, y); continuous, pixel corners at integers. Region pixel
-        c's centre c + 0.5 is frame pixel x0 + s·c's centre x0 + s·c + 0.5."""
-        half = (self.stride - 1) / 2.0
-        return ((x - self.x0 + half) / self.stride, (y - self.y0 + half) / self.stride)
-
-    def to_frame(self, x: float, y: float) -> tuple[float, float]:
-        """Frame coordinates of region point (x, y): the inverse of :meth:`to_region`."""
-        half = (self.stride - 1) / 2.0
-        return (self.x0 + x * self.stride - half, self.y0 + y * self.stride - half)
-
-    def slices(self, box_xywh: BoxXYWH) -> tuple[slice, slice]:
-        """Region pixels of ``box_xywh`` (frame coordinates)."""
-        x, y = self.to_region(box_xywh.x, box_xywh.y)
-        local = BoxXYWH(x, y, box_xywh.w / self.stride, box_xywh.h / self.stride)
-        return box_slices(local, self.grey.shape[1], self.grey.shape[0])
-
-
-class FeatureBank:
-    """Bins of a tuple of features, exact (``floor``) and without floating point, for each kind.
-
-    Depth-only features (weights (1, 0, 0, 0): D and the bands) are a function of the grey level
-    alone: their bin is a 256-entry LUT on D. A mixed feature's value ``w·x`` is an integer in
-    [−765, 1275], summed in int16 from the channel planes (OpenCV/numpy SIMD adds, no BLAS: a
-    threaded matrix product stalled badly on the shared 2-core machine), and binned by a 65536-entry
-    LUT indexed by the int16's bit pattern (``cv2.LUT`` takes 16-bit input). Composing that LUT with a
-    per-bin weight table turns values straight into mean-shift weights.
-    """
-
-    def __init__(self, features: tuple[Feature, ...], bins: int) -> None:
-        self.features = features
-        self.bins = bins
-        self.depth_rows = np.array([i for i, f in enumerate(features) if f.weights == _DEPTH_ONLY], np.intp)
-        self.mixed_rows = np.array([i for i, f in enumerate(features) if f.weights != _DEPTH_ONLY], np.intp)
-        levels = np.arange(256, dtype=np.float64)
-        self.depth_luts = np.zeros((self.depth_rows.size, 256), np.uint8)
-        for j, i in enumerate(self.depth_rows):
-            f = features[i]
-            self.depth_luts[j] = np.clip(np.floor((levels - f.lo) * bins / f.width), 0, bins - 1)
-        # One 65536-entry bin LUT per distinct (lo, width): a value v sits at index v mod 2¹⁶ (int16 bits).
-        values = np.arange(-32768, 32768, dtype=np.int64)
-        self._value_luts: dict[tuple[float, float], np.ndarray] = {}
-        self.mixed_luts: list[np.ndarray] = []
-        # LUT indices of the values each mixed feature can take (its span [lo, lo + width − 1]).
-        self.mixed_value_index: list[np.ndarray] = []
-        for i in self.mixed_rows:
-            f = features[i]
-            self.mixed_value_index.append(np.arange(int(f.lo), int(f.lo + f.width)) & 0xFFFF)
-            key = (f.lo, f.width)
-            if key not in self._value_luts:
-                lut = np.zeros(65536, np.uint8)
-                lut[values & 0xFFFF] = np.clip(np.floor((values - f.lo) * bins / f.width), 0, bins - 1)
-                self._value_luts[key] = lut
-            self.mixed_luts.append(self._value_luts[key])
-        # For ranking all of them at once: integer weights (D, B, G, R) and the rows sharing each LUT.
-        self._mixed_weights = np.array([features[i].weights for i in self.mixed_rows], np.int16).reshape(-1, 4, 1)
-        keys = [(features[i].lo, features[i].width) for i in self.mixed_rows]
-        self._lut_groups = [
-            (np.array([j for j, k in enumerate(keys) if k == key], np.intp), lut) for key, lut in self._value_luts.items()
-        ]
-
-    @staticmethod
-    def planes(colour_bgr: np.ndarray, grey: np.ndarray) -> tuple[np.ndarray, ...]:
-        """int16 planes (D, B, G, R, 2·D) of a region: colour H×W×3 (or P×3) uint8, grey H×W (or P) uint8."""
-        colour = np.ascontiguousarray(colour_bgr)
-        if colour.ndim == 2:  # a list of pixels: make it a P×1 image for cv2.split
-            colour = colour.reshape(-1, 1, 3)
-        b, g, r = cv2.split(colour)
-        d = grey.reshape(b.shape).astype(np.int16)
-        return (d, b.astype(np.int16), g.astype(np.int16), r.astype(np.int16), d + d)
-
-    def mixed_value(self, planes: tuple[np.ndarray, ...], row: int) -> np.ndarray:
-        """int16 ``w·x`` of mixed feature ``row`` (index into ``mixed_rows``)."""
-        w = self.features[self.mixed_rows[row]].weights
-        # Every mixed feature has k·D with k ∈ {1, 2} (candidate_features), so the sum starts non-empty.
-        t = planes[4].copy() if w[0] == 2 else planes[0].copy()
-        for c in (1, 2, 3):
-            if w[c] > 0:
-                np.add(t, planes[c], out=t)
-            elif w[c] < 0:
-                np.subtract(t, planes[c], out=t)
-        return t
-
-    def all_bins(self, colour_bgr: np.ndarray, grey: np.ndarray) -> np.ndarray:
-        """K×P uint8 bins of every feature, in feature order, for the P pixels of a region."""
-        out = np.empty((len(self.features), grey.size), np.uint8)
-        out[self.depth_rows] = self.depth_luts[:, grey.ravel()]
-        if self.mixed_rows.size:
-            d, b, g, r, _ = self.planes(colour_bgr, grey)
-            x = np.stack([d.ravel(), b.ravel(), g.ravel(), r.ravel()])  # 4×P int16
-            values = (self._mixed_weights * x[None]).sum(axis=1, dtype=np.int16)  # K_mixed×P, exact
-            for rows, lut in self._lut_groups:
-                out[self.mixed_rows[rows]] = cv2.LUT(values[rows], lut)
-        return out
-
-
-def histograms(bins_kp: np.ndarray, select: np.ndarray, bins: int) -> np.ndarray:
-    """K×bins histograms (sum 1, or all zero if nothing is selected) of the selected pixel columns."""
-    return class_histograms(bins_kp, select.astype(np.intp), 1, bins)[:, 0]
-
-
-def class_histograms(bins_kp: np.ndarray, labels: np.ndarray, n_classes: int, bins: int) -> np.ndarray:
-    """K×n_classes×bins histograms (each sums to 1, or is all zero if its class is empty) in one bincount.
-
-    ``labels`` gives each pixel column a class 0..n_classes (0 = counted nowhere), so the object and
-    the ring are histogrammed together without copying column subsets.
-    """
-    k = bins_kp.shape[0]
-    stride = (n_classes + 1) * bins
-    code = bins_kp.astype(np.intp)
-    code += (np.arange(k, dtype=np.intp) * stride)[:, None] + (labels * bins)[None, :]
-    counts = np.bincount(code.ravel(), minlength=k * stride).reshape(k, n_classes + 1, bins)[:, 1:].astype(np.float64)
-    sizes = np.bincount(labels, minlength=n_classes + 1)[1:].astype(np.float64)
-    return np.divide(counts, sizes[None, :, None], out=np.zeros_like(counts), where=sizes[None, :, None] > 0)
-
-
-def smoothing_matrix(bins: int, sigma_bins: float) -> np.ndarray:
-    """bins×bins matrix S with ``h @ S`` = h convolved with a Gaussian of σ bins, mass kept per source bin
-    (each row of S sums to 1, so a normalised histogram stays normalised)."""
-    if sigma_bins <= 0.0:
-        return np.eye(bins)
-    centres = np.arange(bins, dtype=np.float64)
-    s = np.exp(-0.5 * ((centres[None, :] - centres[:, None]) / sigma_bins) ** 2)
-    out: np.ndarray = s / s.sum(axis=1, keepdims=True)
-    return out
-
-
-def log_likelihood(p: np.ndarray, q: np.ndarray, delta: float) -> np.ndarray:
-    """L(i) = log(max(p(i), δ) / max(q(i), δ)), per row."""
-    out: np.ndarray = np.log(np.maximum(p, delta) / np.maximum(q, delta))
-    return out
-
-
-def variance_ratio(p: np.ndarray, q: np.ndarray, delta: float, variance_floor: float) -> np.ndarray:
-    """Collins' VR per row: var(L;(p+q)/2) / (var(L;p) + var(L;q) + ε), var(L;a) = Σa L² − (Σa L)²."""
-    ll = log_likelihood(p, q, delta)
-
-    def var(a: np.ndarray) -> np.ndarray:
-        out: np.ndarray = (a * ll * ll).sum(axis=1) - (a * ll).sum(axis=1) ** 2
-        return out
-
-    ratio: np.ndarray = var((p + q) / 2.0) / (var(p) + var(q) + variance_floor)
-    return ratio
-
-
-def rank_features(p: np.ndarray, q: np.ndarray, params: VRVParams) -> tuple[np.ndarray, np.ndarray]:
-    """Indices of the ``n_selected`` best rows by descending VR (stable: ties keep candidate order), and all VRs."""
-    vr = variance_ratio(p, q, params.delta, params.variance_floor)
-    order = np.argsort(-vr, kind="stable")[: params.n_selected]
-    return order, vr
 
 
 class VRVTracker(Tracker):
@@ -515,7 +281,7 @@ class VRVTracker(Tracker):
         self._kf = CentreKalman(self.params.kalman, box.centre)
         self._since_rank = 0
         self._p_first: np.ndarray | None = None
-        self._selected: tuple[int, ...] = ()
+        self._weights: WeightLUTs | None = None  # the selected features' weight LUTs (set by a ranking)
         self._vr: tuple[float, ...] = ()
         self._rank_due = True
         self._lut: np.ndarray | None = None
@@ -625,7 +391,7 @@ class VRVTracker(Tracker):
         depth: np.ndarray,
         centre: tuple[float, float],
         full: np.ndarray | None,
-    ) -> _Region:
+    ) -> SearchRegion:
         """The search region (box × search_factor) around ``centre``, enhanced."""
         rows, cols = self._search_slices(centre)
         # Sample a large region sparsely so its cost stays bounded (max_region_px).
@@ -639,9 +405,9 @@ class VRVTracker(Tracker):
             grey = apply_lut(fine, mask, self._lut)
         else:
             grey = equalise_masked(fine, mask, levels)
-        return _Region(cols.start, rows.start, stride, grey, mask, colour_bgr[sub])
+        return SearchRegion(cols.start, rows.start, stride, grey, mask, colour_bgr[sub])
 
-    def _rerank(self, region: _Region, box: BoxXYWH) -> bool:
+    def _rerank(self, region: SearchRegion, box: BoxXYWH) -> bool:
         """Rank all candidates at ``box``; keep the top N and their weight LUTs. False if the box or ring has no depth."""
         p = self.params
         ring_scale = float(np.sqrt(1.0 + p.ring_area_factor))
@@ -669,71 +435,22 @@ class VRVTracker(Tracker):
         model = p.anchor_weight * self._p_first + (1.0 - p.anchor_weight) * p_now
         order, vr = rank_features(model, q_now, p)
         ll = np.clip(log_likelihood(model[order], q_now[order], p.delta), 0.0, self._saturation)
-        self._select(order, np.rint(ll * (255.0 / self._saturation)).astype(np.uint8))
+        self._weights = WeightLUTs(self.bank, order, np.rint(ll * (255.0 / self._saturation)).astype(np.uint8))
         self._vr = tuple(float(vr[i]) for i in order)
         self._since_rank = 0
         self._rank_due = False
         return True
 
-    def _select(self, order: np.ndarray, weights: np.ndarray) -> None:
-        """Keep features ``order`` with per-bin uint8 weights (N×bins) as the LUTs the frames apply."""
-        self._selected = tuple(int(i) for i in order)
-        depth_pos = {int(r): j for j, r in enumerate(self.bank.depth_rows)}
-        mixed_pos = {int(r): j for j, r in enumerate(self.bank.mixed_rows)}
-        self._depth_luts: list[tuple[int, np.ndarray]] = []  # (slot, 256-LUT: grey level → weight)
-        self._mixed_luts: list[tuple[int, int, np.ndarray]] = []  # (slot, mixed row, 65536-LUT: value → weight)
-        for slot, (feature, w) in enumerate(zip(self._selected, weights, strict=True)):
-            if feature in depth_pos:
-                lut = w[self.bank.depth_luts[depth_pos[feature]]]
-                lut[0] = 0  # grey 0 = no reading: never votes
-                self._depth_luts.append((slot, lut))
-            else:
-                row = mixed_pos[feature]
-                # Compose value → bin → weight over the feature's own span only (≈2000 of 65536 entries).
-                index = self.bank.mixed_value_index[row]
-                lut = np.zeros(65536, np.uint8)
-                lut[index] = w[self.bank.mixed_luts[row][index]]
-                self._mixed_luts.append((slot, row, lut))
-
-    def _weight_images(self, region: _Region) -> list[np.ndarray]:
-        """One uint8 weight image per selected feature, over the region (no reading → 0)."""
-        images: list[np.ndarray] = [region.grey] * len(self._selected)
-        for slot, lut in self._depth_luts:
-            images[slot] = cv2.LUT(region.grey, lut)
-        if self._mixed_luts:
-            planes = self.bank.planes(region.colour, region.grey)
-            for slot, row, lut in self._mixed_luts:
-                images[slot] = cv2.bitwise_and(cv2.LUT(self.bank.mixed_value(planes, row), lut), region.mask)
-        return images
-
-    def _measure(self, region: _Region, predicted: tuple[float, float]) -> tuple[tuple[float, float] | None, float | None]:
+    def _measure(
+        self, region: SearchRegion, predicted: tuple[float, float]
+    ) -> tuple[tuple[float, float] | None, float | None]:
         """Median of the N mean-shift estimates from ``predicted``, and the mean window weight in [0, 1]."""
         h, w = region.grey.shape
-        if not self._selected or h == 0 or w == 0:
+        if self._weights is None or h == 0 or w == 0:
             return None, None
         if cv2.countNonZero(region.mask) < self.params.min_valid_fraction * h * w:
             return None, None
-        s = region.stride
-        ww = int(min(max(round(self._size[0] / s), 1), w))
-        wh = int(min(max(round(self._size[1] / s), 1), h))
-        # Start window at the prediction, shifted (not shrunk) into the region as cv2.meanShift requires.
-        px, py = region.to_region(*predicted)
-        sx = min(max(round(px - ww / 2.0), 0), w - ww)
-        sy = min(max(round(py - wh / 2.0), 0), h - wh)
-        xs, ys, scores = [], [], []
-        for weight in self._weight_images(region):
-            _, (x, y, _, _) = cv2.meanShift(weight, (sx, sy, ww, wh), self._criteria)
-            mass = float(cv2.sumElems(weight[y : y + wh, x : x + ww])[0])
-            if mass <= 0.0:
-                continue  # this feature sees no object evidence near the prediction: no vote
-            cx, cy = region.to_frame(x + ww / 2.0, y + wh / 2.0)
-            xs.append(cx)
-            ys.append(cy)
-            scores.append(mass / (ww * wh * 255.0))
-        if not xs:
-            return None, None
-        # statistics on ≤ N floats: Python's are ~20× cheaper than numpy's per-call overhead here.
-        return (statistics.median(xs), statistics.median(ys)), statistics.fmean(scores)
+        return mean_shift(region, self._weights.images(region), predicted, self._size, self._criteria)
 
     def _detail(
         self,
@@ -763,7 +480,7 @@ class VRVTracker(Tracker):
             position_xy=measured,
             predicted_xy=predicted,
             box_xywh=box,
-            features=tuple(self.candidates[i].name for i in self._selected),
+            features=tuple(self.candidates[i].name for i in self._weights.selected) if self._weights else (),
             variance_ratios=self._vr,
             depth_hist=hist,
             target_depth_m=median_valid_depth(box_depth[::stride, ::stride]) if n_valid else None,
