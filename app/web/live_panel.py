@@ -6,7 +6,9 @@ One :class:`~app.live.service.LiveService` per server runs the shared live loop
 (:class:`app.live.run.LiveTracker`, the one ``ctrack live`` runs). Its loop thread only hands each frame
 to :class:`LiveDisplay`, a mailbox with its own thread: the newest frame is drawn and sent to every tab
 showing the stream; a frame that arrives while the last one is still being sent replaces it (counted as
-"not drawn"), so neither a slow browser nor the JPEG encoding can hold the tracker up.
+"not drawn"), so neither a slow browser nor the JPEG encoding can hold the tracker up. Each frame is drawn
+and JPEG-encoded once per canvas size, and the same bytes go to every tab of that size (a room of viewers
+on one screen size costs one encode a frame, not one per viewer).
 
 **Frame-to-screen latency** (shown per tab): from the moment the host received the frame from the
 camera (``CapturedFrame.received_s``) to the moment its image — tracked, drawn, JPEG-encoded — was
@@ -29,8 +31,10 @@ import sys
 import threading
 import time
 import weakref
+from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 
 from app.live.run import WAITING
@@ -50,6 +54,48 @@ STATUS_PERIOD_S = 0.25
 LATENCY_WINDOW_S = 2.0
 
 _DISPLAYS: weakref.WeakKeyDictionary[AppContext, LiveDisplay] = weakref.WeakKeyDictionary()
+
+
+JPEG_QUALITY = 80
+
+
+@dataclass(frozen=True)
+class LiveImage:
+    """One live frame drawn for one canvas size (colour | depth, the tracker's box and banner) and
+    JPEG-encoded, as the message viser sends for a background image; with the mapping of its pixels."""
+
+    frame: LiveFrame
+    view: render.View
+    letterbox: render.Letterbox
+    message: Any  # viser's BackgroundImageMessage
+
+    @classmethod
+    def draw(cls, lf: LiveFrame, depth_vis: np.ndarray, canvas_wh: tuple[float, float]) -> LiveImage:
+        f = lf.frame
+        h, w = f.colour_bgr.shape[:2]
+        view = render.View.full(w, h)
+        cw, ch = canvas_wh
+        box = render.Letterbox.fit(2 * w, h, cw, ch)
+        out_scale = min(1.0, cw / box.padded_w) if cw > 0 else 1.0  # no more pixels than the canvas shows
+        label = lf.state if lf.row is None else f"{lf.state} · row {lf.row}"
+        boxes = [] if lf.box is None else [render.BoxDraw(lf.box, COLOUR_LIVE, label, thickness=3)]
+        image = render.compose(f.colour_bgr, depth_vis, view, boxes, box, out_scale)
+        banner = lf.state.upper() if lf.row is None else f"{lf.state.upper()} (row {lf.row})"
+        render.draw_banner(image, banner, int(box.pad_x * out_scale) + 8, int(box.pad_y * out_scale) + 8,
+                           _BANNER.get(lf.state, (200, 200, 200)))
+        return cls(lf, view, box, background_message(image))
+
+
+def background_message(image_rgb: np.ndarray, jpeg_quality: int = JPEG_QUALITY) -> Any:
+    """The message ``client.scene.set_background_image(image, format="jpeg", jpeg_quality=q)`` sends,
+    encoded here once so that several tabs can be sent the same bytes."""
+    from viser import _messages  # noqa: PLC2701 - the message type set_background_image builds
+
+    bgr = np.ascontiguousarray(image_rgb[:, :, ::-1])  # cv2 encodes BGR
+    ok, jpeg = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
+    if not ok:
+        raise ValueError(f"cannot JPEG-encode a live image of shape {image_rgb.shape}")
+    return _messages.BackgroundImageMessage(format="jpeg", rgb_data=jpeg.tobytes(), depth_data=None)
 
 
 class LiveDisplay:
@@ -102,18 +148,34 @@ class LiveDisplay:
                 lf, self._latest = self._latest, None
                 poked, self._poked = self._poked, False
                 panels = self.panels
-            if lf is not None and any(p.showing for p in panels):
-                depth_vis = render.colourise_depth(lf.frame.depth_m, lf.frame.colour_bgr.shape[:2])
-                for p in panels:
-                    ms = p.show(lf, depth_vis)
-                    if ms is not None:
-                        self.samples_ms[lf.box is not None or lf.state != WAITING].append(ms)
+            if lf is not None:
+                for ms in self.show(lf, panels):
+                    self.samples_ms[lf.box is not None or lf.state != WAITING].append(ms)
             now = time.perf_counter()
             if poked or now - last_status >= STATUS_PERIOD_S:
                 status = self.service.status()
                 for p in panels:
                     p.show_status(status, self.not_drawn)
                 last_status = now
+
+    def show(self, lf: LiveFrame, panels: list[LivePanel]) -> list[float]:
+        """Draw ``lf`` once per canvas size among the tabs showing the stream, encode it once, send those
+        bytes to each of them; the frame-to-screen latencies, ms."""
+        by_size: dict[tuple[float, float], list[LivePanel]] = {}
+        for p in panels:
+            if p.showing:
+                by_size.setdefault(p.view.canvas_wh, []).append(p)
+        if not by_size:
+            return []
+        depth_vis = render.colourise_depth(lf.frame.depth_m, lf.frame.colour_bgr.shape[:2])
+        out = []
+        for canvas_wh, group in by_size.items():
+            shown = LiveImage.draw(lf, depth_vis, canvas_wh)
+            for p in group:
+                ms = p.send(shown)
+                if ms is not None:
+                    out.append(ms)
+        return out
 
     def close(self) -> None:
         with self._cv:
@@ -216,30 +278,20 @@ class LivePanel(Panel):
         elif self.view.canvas_owner == TAB:
             self.view.release_canvas()
 
-    def show(self, lf: LiveFrame, depth_vis: np.ndarray) -> float | None:
-        """Draw ``lf`` and send it to this tab; the frame-to-screen latency, ms (None: not shown here)."""
+    def send(self, shown: LiveImage) -> float | None:
+        """Send a drawn and encoded frame to this tab; the frame-to-screen latency, ms (None: not shown here)."""
         if not self.showing:
             return None
-        f = lf.frame
-        h, w = f.colour_bgr.shape[:2]
-        view = render.View.full(w, h)
-        cw, ch = self.view.canvas_wh
-        box = render.Letterbox.fit(2 * w, h, cw, ch)
-        out_scale = min(1.0, cw / box.padded_w) if cw > 0 else 1.0  # no more pixels than the canvas shows
-        label = lf.state if lf.row is None else f"{lf.state} · row {lf.row}"
-        boxes = [] if lf.box is None else [render.BoxDraw(lf.box, COLOUR_LIVE, label, thickness=3)]
-        image = render.compose(f.colour_bgr, depth_vis, view, boxes, box, out_scale)
-        banner = lf.state.upper() if lf.row is None else f"{lf.state.upper()} (row {lf.row})"
-        render.draw_banner(image, banner, int(box.pad_x * out_scale) + 8, int(box.pad_y * out_scale) + 8,
-                           _BANNER.get(lf.state, (200, 200, 200)))
         try:
             with self._send_lock:
-                self.view.client.scene.set_background_image(image, format="jpeg", jpeg_quality=80)
+                # The message viser's set_background_image would build, from bytes encoded once for
+                # every tab of this canvas size (viser 1.1 has no public call taking encoded bytes).
+                self.view.client.scene._websock_interface.queue_message(shown.message)  # noqa: SLF001
         except Exception:  # noqa: BLE001 - the tab has gone; it is removed on disconnect
             return None
         sent = time.perf_counter()
-        self._geometry = (view, box, lf)
-        ms = (sent - f.received_s) * 1e3
+        self._geometry = (shown.view, shown.letterbox, shown.frame)
+        ms = (sent - shown.frame.frame.received_s) * 1e3
         self._latency.append((sent, ms))
         while self._latency and self._latency[0][0] < sent - LATENCY_WINDOW_S:
             self._latency.popleft()

@@ -1,0 +1,106 @@
+"""The Live tab's display thread (app/web/live_panel.py) without a browser: each live frame is drawn and
+JPEG-encoded once per canvas size, and every tab of that size is sent the same bytes (issue #18)."""
+
+from __future__ import annotations
+
+import time
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+
+from app.live.service import LiveFrame, ServiceStatus
+from app.web import live_panel
+from app.web.context import AppContext, ClientView, ServeConfig
+from sessions.sources.base import CapturedFrame
+from sessions.store import Store
+from tests.e2e.ui import wait_for
+from tracker.types import BoxXYWH
+
+pytestmark = pytest.mark.slow  # a viser server per test (CONTRIBUTING: Running)
+
+W, H = 160, 120
+COLOUR_BGR = (30, 60, 200)
+
+
+class _Client:
+    def __init__(self, client_id: int, gui) -> None:
+        self.client_id = client_id
+        self.gui = gui
+        self.sent: list = []
+        self.scene = SimpleNamespace(_websock_interface=SimpleNamespace(queue_message=self.sent.append),
+                                     on_rect_select=lambda: (lambda fn: fn))
+
+    def add_notification(self, *args, **kwargs):
+        return SimpleNamespace(remove=lambda: None)
+
+
+@pytest.fixture()
+def tabs(tmp_path):
+    import viser
+
+    server = viser.ViserServer(port=0, verbose=False)
+    store = Store(tmp_path / "home")
+    ctx = AppContext(ServeConfig(home=tmp_path / "home"), store)
+    service = SimpleNamespace(status=lambda: ServiceStatus("replay:x", "streaming", None, None, None, None))
+    display = live_panel.LiveDisplay(service)  # type: ignore[arg-type]
+    live_panel._DISPLAYS[ctx] = display  # noqa: SLF001 - what on_serve does with --live
+    panels = []
+    for k, canvas in enumerate([(1000.0, 500.0), (1000.0, 500.0), (800.0, 600.0)]):
+        view = ClientView(ctx, _Client(k + 1, server.gui))  # type: ignore[arg-type]
+        view.set_canvas(*canvas)
+        panels.append(live_panel.LivePanel(view))
+    yield display, panels
+    display.close()
+    ctx.close()
+    store.close()
+    server.stop()
+
+
+def _frame() -> LiveFrame:
+    colour = np.zeros((H, W, 3), np.uint8)
+    colour[:] = COLOUR_BGR
+    depth = np.full((H, W), 1.5, np.float32)
+    captured = CapturedFrame(0, 0, 0.0, colour, depth, time.perf_counter())
+    return LiveFrame(captured, BoxXYWH(40, 30, 50, 40), "tracking", 2)
+
+
+def test_each_live_frame_is_encoded_once_per_canvas_size_and_sent_to_every_tab_of_that_size(tabs, monkeypatch):
+    from viser._scene_api import _encode_image_binary  # noqa: PLC2701 - what set_background_image encodes with
+
+    display, panels = tabs
+    encoded: list[np.ndarray] = []
+    real = live_panel.background_message
+
+    def counting(image, *args, **kwargs):
+        encoded.append(image.copy())
+        return real(image, *args, **kwargs)
+
+    monkeypatch.setattr(live_panel, "background_message", counting)
+    display.offer(_frame())
+    wait_for(lambda: all(p.view.client.sent for p in panels), "every tab to be sent the frame", 20)
+    a, b, c = (p.view.client.sent[0] for p in panels)
+    assert len(encoded) == 2  # two canvas sizes, three tabs
+    assert a is b and a.rgb_data is b.rgb_data  # the same bytes to both tabs of one size
+    assert c is not a and c.rgb_data != a.rgb_data
+    # The bytes are what viser's own set_background_image(image, "jpeg", 80) sends for that image.
+    assert {m.rgb_data for m in (a, c)} == {_encode_image_binary(img, "jpeg", 80)[1] for img in encoded}
+    assert all(m.format == "jpeg" and m.depth_data is None for m in (a, c))
+    img_a = cv2.imdecode(np.frombuffer(a.rgb_data, np.uint8), cv2.IMREAD_COLOR)
+    img_c = cv2.imdecode(np.frombuffer(c.rgb_data, np.uint8), cv2.IMREAD_COLOR)
+    assert img_a.shape[1] / img_a.shape[0] == pytest.approx(1000 / 500, rel=0.02)
+    assert img_c.shape[1] / img_c.shape[0] == pytest.approx(800 / 600, rel=0.02)
+    # The colour half holds the frame's colour (no channel swap), away from the box and the banner.
+    lb = panels[0]._geometry[1]  # noqa: SLF001
+    s = img_a.shape[1] / lb.padded_w
+    y, x = int((lb.pad_y + 110) * s), int((lb.pad_x + 10) * s)
+    assert np.abs(img_a[y, x].astype(int) - COLOUR_BGR).max() <= 12, img_a[y, x]
+    # Each tab maps its own drags through the image it was sent.
+    assert panels[0]._geometry[1] == panels[1]._geometry[1] != panels[2]._geometry[1]  # noqa: SLF001
+    # A tab that does not show the stream is sent nothing and costs no encoding.
+    panels[2].show_live.value = False
+    encoded.clear()
+    display.offer(_frame())
+    wait_for(lambda: len(panels[0].view.client.sent) == 2, "the next frame", 20)
+    assert len(encoded) == 1 and len(panels[2].view.client.sent) == 1
