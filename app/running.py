@@ -167,18 +167,20 @@ class FrameCache:
 
     def _decode_all(self, progress: bool, should_stop: Callable[[], bool] | None) -> None:
         indices = range(self.start, self.stop)
-        it: Any = indices
+        # Decoded by Prefetch's threads (two where the readers allow): a few frames past a budget or a
+        # stop are decoded for nothing, against decoding at up to twice the rate.
+        source = Prefetch(self.seq, self.start, self.stop)
+        it: Any = zip(indices, source)
         if progress:
-            it = _progress(indices, desc=f"decode {self.seq.name}")
+            it = _progress(it, total=len(indices), desc=f"decode {self.seq.name}")
         kept: list[Frame] = []
         self._kept = kept
         used = 0
         try:
-            for i in it:
+            for i, frame in it:
                 if should_stop is not None and should_stop():
                     self._kept = []
                     raise LoadCancelled(f"decoding {self.seq.name} stopped at frame {i}")
-                frame = (self.seq.load_colour(i), self.seq.load_depth(i))
                 used += frame[0].nbytes + (frame[1].nbytes if frame[1] is not None else 0)
                 if self.max_bytes is not None and used > self.max_bytes:
                     print(f"{self.seq.name}: keeping frames {self.start}–{i - 1} decoded (the {self.max_bytes >> 20} MB "
@@ -190,6 +192,7 @@ class FrameCache:
                     self._more.notify_all()
             self._frames = DecodedFrames(self.seq, self.start, kept, range(self.stop - self.start))
         finally:
+            source.close()
             with self._more:
                 self._more.notify_all()
 
@@ -236,53 +239,64 @@ class LoadCancelled(Exception):
     """:meth:`FrameCache.load` was told to stop (e.g. the server is shutting down)."""
 
 
-_END = object()
+def decode_workers(seq: Sequence) -> int:
+    """Threads to decode ``seq`` with: two where the sequence's loads run in parallel (file decoders that
+    release the GIL, :attr:`sessions.frames.Sequence.parallel_loads`) and this process may use two cores,
+    else one. Two, not more: on two cores they share the second core's time with the tracker's first."""
+    return 2 if getattr(seq, "parallel_loads", False) and len(os.sched_getaffinity(0)) > 1 else 1
 
 
 class Prefetch:
-    """Frames ``start``..``stop`` of a sequence, decoded by one thread at most ``ahead`` frames ahead of
-    the caller and not kept: a whole run's decoding overlaps its tracking (OpenCV's decoders release the
-    GIL) in memory flat in the sequence length. One thread, because the readers decode one image at a
-    time anyway (they borrow the process's stderr around each decode, sessions.readers._common).
+    """Frames ``start``..``stop`` of a sequence, decoded by ``workers`` threads (default
+    :func:`decode_workers`) ahead of the caller, at most ``ahead`` frames, and not kept: a whole run's
+    decoding overlaps its tracking (OpenCV's decoders release the GIL) in memory flat in the sequence
+    length. Worker k decodes frames start+k, start+k+workers, …, so an RGB-D frame's depth PNG decodes
+    while the next frame's colour JPEG does (the readers let one colour decode borrow stderr at a
+    time, sessions.readers._common, but depth decodes beside it).
 
-    Iterate it once. A decoding error is raised in the caller at the frame it happened on; stopping
-    early (or :meth:`close`) ends the thread."""
+    Iterate it once; frames come in order. A decoding error is raised in the caller at the frame it
+    happened on; stopping early (or :meth:`close`) ends the threads."""
 
-    def __init__(self, seq: Sequence, start: int = 0, stop: int | None = None, ahead: int = 8) -> None:
+    def __init__(self, seq: Sequence, start: int = 0, stop: int | None = None, ahead: int = 8,
+                 workers: int | None = None) -> None:
         self.seq, self.start, self.stop = seq, start, len(seq) if stop is None else stop
-        self._queue: queue.Queue[Any] = queue.Queue(maxsize=max(1, ahead))
+        n = decode_workers(seq) if workers is None else workers
+        if n < 1:
+            raise ValueError(f"decoder threads: expected >= 1, got {n}")
+        self._queues: list[queue.Queue[Any]] = [queue.Queue(maxsize=max(1, ahead // n)) for _ in range(n)]
         self._closed = threading.Event()
-        self._thread = threading.Thread(target=self._decode, name=f"prefetch {seq.name}", daemon=True)
-        self._thread.start()
+        self._threads = [threading.Thread(target=self._decode, args=(k,), name=f"prefetch {seq.name} {k}", daemon=True)
+                         for k in range(n)]
+        for t in self._threads:
+            t.start()
         _LIVE.add(self)
 
     def __len__(self) -> int:
         return max(self.stop - self.start, 0)
 
-    def _put(self, item: Any) -> bool:
+    def _put(self, q: queue.Queue[Any], item: Any) -> bool:
         while not self._closed.is_set():
             try:
-                self._queue.put(item, timeout=0.2)
+                q.put(item, timeout=0.2)
                 return True
             except queue.Full:
                 continue
         return False
 
-    def _decode(self) -> None:
+    def _decode(self, k: int) -> None:
+        q = self._queues[k]
         try:
-            for i in range(self.start, self.stop):
-                if self._closed.is_set() or not self._put((self.seq.load_colour(i), self.seq.load_depth(i))):
+            for i in range(self.start + k, self.stop, len(self._queues)):
+                if self._closed.is_set() or not self._put(q, (self.seq.load_colour(i), self.seq.load_depth(i))):
                     return
-            self._put(_END)
         except BaseException as err:  # raised in the caller, at this frame
-            self._put(_Failed(err))
+            self._put(q, _Failed(err))
 
     def __iter__(self) -> Iterator[Frame]:
+        n = len(self._queues)
         try:
-            while True:
-                item = self._queue.get()
-                if item is _END:
-                    return
+            for pos in range(len(self)):
+                item = self._queues[pos % n].get()
                 if isinstance(item, _Failed):
                     raise item.error
                 yield item
@@ -290,11 +304,12 @@ class Prefetch:
             self.close()
 
     def close(self) -> None:
-        """Stop decoding and wait for the thread to finish the frame it is on: a thread still inside a
+        """Stop decoding and wait for the threads to finish the frame each is on: a thread still inside a
         decoder when the interpreter exits can abort the process."""
         self._closed.set()
-        if self._thread is not threading.current_thread():
-            self._thread.join(timeout=30)
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join(timeout=30)
 
 
 @dataclass(frozen=True)

@@ -65,6 +65,9 @@ class Sequence(abc.ABC):
 
     format: str = ""
     gt_origin: int = 0
+    # True where loading different frames on different threads at once gains: file decoders that release
+    # the GIL (the readers). A synthetic scene renders in Python and caches only its last frame.
+    parallel_loads: bool = False
 
     def __init__(self, path: Path, name: str | None = None) -> None:
         self.path = Path(path)

@@ -129,8 +129,7 @@ def test_prefetch_decodes_ahead_in_order_raises_at_the_bad_frame_and_stops_when_
     open_ended = Prefetch(seq, 0, len(seq), ahead=2)
     next(iter(open_ended))
     open_ended.close()
-    open_ended._thread.join(timeout=30)
-    assert not open_ended._thread.is_alive()
+    assert not any(t.is_alive() for t in open_ended._threads)
 
 
 @pytest.mark.slow
@@ -146,4 +145,71 @@ def test_prefetches_left_unfinished_are_stopped_at_exit(seq):
     left = running.Prefetch(seq, 0, len(seq), ahead=2)
     next(iter(left))  # a run that stopped early (an error, Ctrl+C) and never closed its source
     running._close_prefetches()  # what atexit runs before the interpreter finalises
-    assert not left._thread.is_alive()
+    assert not any(t.is_alive() for t in left._threads)
+
+
+def test_prefetch_with_several_threads_keeps_the_order_and_the_bad_frame(seq):
+    from app.running import Prefetch
+
+    frames = list(Prefetch(seq, 1, 12, ahead=4, workers=3))
+    assert [int(np.count_nonzero(c != seq.load_colour(1 + k))) for k, (c, _) in enumerate(frames)] == [0] * 11
+    assert all(np.array_equal(d, seq.load_depth(1 + k)) for k, (_, d) in enumerate(frames))
+    slow = _Slow(seq, fail_at=5)
+    for _ in range(30):
+        slow.gate.release()
+    it = iter(Prefetch(slow, 0, 10, workers=2))
+    assert len([next(it) for _ in range(5)]) == 5  # frames 0-4, though thread 0 has failed on 5 after 4
+    with pytest.raises(ValueError, match="frame 5"):
+        next(it)
+    with pytest.raises(ValueError, match="decoder threads"):
+        Prefetch(seq, 0, 3, workers=0)
+
+
+@pytest.fixture(scope="module")
+def on_disk(tmp_path_factory):
+    from sessions.readers import open_sequence
+    from sessions.synthetic.sequence import write_scenario
+
+    out = tmp_path_factory.mktemp("on-disk") / "note"
+    write_scenario("note", out, seed=0, frames=30)
+    return open_sequence(out)
+
+
+@pytest.mark.slow  # writes a 30-frame scene
+def test_files_decode_on_two_threads_and_a_depth_png_needs_no_stderr(seq, on_disk, monkeypatch):
+    import threading
+
+    from app.running import Prefetch, decode_workers
+    from sessions.readers import _common
+
+    monkeypatch.setattr("os.sched_getaffinity", lambda pid: {0, 1})
+    assert decode_workers(on_disk) == 2 and decode_workers(seq) == 1
+    monkeypatch.setattr("os.sched_getaffinity", lambda pid: {1})
+    assert decode_workers(on_disk) == 1  # pinned to one core: a second thread would only take turns
+    done = threading.Event()
+    with _common._STDERR_LOCK:  # a colour decode holding stderr does not hold up a depth decode
+        threading.Thread(target=lambda: (on_disk.load_depth(2), done.set()), daemon=True).start()
+        assert done.wait(60)
+    frames = list(Prefetch(on_disk, 0, len(on_disk), workers=2))
+    assert all(np.array_equal(c, on_disk.load_colour(k)) and np.array_equal(d, on_disk.load_depth(k))
+               for k, (c, d) in enumerate(frames))
+
+
+@pytest.mark.slow  # shares the 30-frame scene
+def test_a_damaged_depth_png_still_names_what_libpng_said(on_disk, tmp_path):
+    import shutil
+
+    from sessions.errors import DatasetError
+    from sessions.readers import _common
+
+    src = on_disk.path / "depth" / "000001.png"
+    bad = tmp_path / "000001.png"
+    data = bytearray(src.read_bytes())
+    at = data.index(b"IDAT") + 40
+    data[at : at + 64] = bytes(64)  # inside the compressed data: the IEND end marker stays
+    bad.write_bytes(bytes(data))
+    with pytest.raises(DatasetError, match=r"cannot decode depth image \(libpng") as err:
+        _common.decode_depth_u16(bad, 1, on_disk.image_size)
+    assert "000001.png" in str(err.value) and "frame 1" in str(err.value)
+    shutil.copy(src, bad)
+    assert _common.decode_depth_u16(bad, 1, on_disk.image_size).dtype == np.uint16

@@ -99,8 +99,13 @@ def _imdecode_with_messages(data: np.ndarray, flags: int) -> tuple[np.ndarray | 
     return img, ours
 
 
-def _decode(path: Path, frame: int, flags: int, what: str) -> np.ndarray:
-    img, messages = _imdecode_with_messages(read_image_bytes(path, frame), flags)
+def _decode(path: Path, frame: int, flags: int, what: str, listen: bool = True) -> np.ndarray:
+    data = read_image_bytes(path, frame)
+    if not listen:
+        img = cv2.imdecode(data, flags)
+        if img is not None:
+            return img
+    img, messages = _imdecode_with_messages(data, flags)
     said = f" ({'; '.join(messages)})" if messages else ""
     if img is None:
         raise DatasetError(path, f"cannot decode {what}{said}", frame=frame)
@@ -125,8 +130,13 @@ def decode_grey(path: Path, frame: int) -> np.ndarray:
 
 
 def decode_depth_u16(path: Path, frame: int, size_wh: tuple[int, int]) -> np.ndarray:
-    """The raw 16-bit single-channel depth map, checked against the colour size (width, height)."""
-    img = _decode(path, frame, cv2.IMREAD_UNCHANGED, "depth image")
+    """The raw 16-bit single-channel depth map, checked against the colour size (width, height).
+
+    Decoded without borrowing stderr (``listen=False``): libpng has no damage warning a good decode
+    would need (it fails instead, and only a failed decode is repeated, listening, for its message), so
+    a depth PNG — the costlier half of an RGB-D frame — decodes on one thread while a colour JPEG
+    decodes, listening, on another (``app.running.Prefetch``)."""
+    img = _decode(path, frame, cv2.IMREAD_UNCHANGED, "depth image", listen=False)
     if img.dtype != np.uint16 or img.ndim != 2:
         chans = 1 if img.ndim == 2 else img.shape[2]
         raise DatasetError(
@@ -301,6 +311,7 @@ class CheckedSequence(Sequence):
     the colour size of the first decoded frame, against which every later colour and depth frame is
     checked (a tracker would silently break on a mid-sequence size change)."""
 
+    parallel_loads = True  # OpenCV's decoders release the GIL; depth PNGs decode beside colour (decode_depth_u16)
     _size_wh: tuple[int, int] | None = None
     _gt: list[GroundTruth]
     _has_depth: bool = False
