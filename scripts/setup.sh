@@ -23,4 +23,6 @@ if [ "${1:-}" = "--test" ]; then
 else
   .venv/bin/python -m pip install -q -e .
 fi
+# CT's kernels compiled ahead of time (no numba import at start-up); without a compiler ctrack JIT-compiles them.
+.venv/bin/python scripts/build_kernels.py || echo "setup: CT's kernels not compiled ahead of time (see above); they are JIT-compiled" >&2
 echo "setup: ready: run .venv/bin/ctrack (or . .venv/bin/activate, then ctrack)" >&2

@@ -25,15 +25,19 @@ corner offsets (``_features``), so there is no Python loop per candidate or per 
 from __future__ import annotations
 
 import enum
+import hashlib
+import importlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
+from types import CodeType, ModuleType
+from typing import Any
 
 import cv2
-import numba
 import numpy as np
 
+from tracker import ct_kernels
 from tracker.params import param, validate
 from tracker.registry import TrackerSpec, register
 from tracker.stats import median
@@ -137,118 +141,50 @@ def disk_offsets(outer: float, inner: float = 0.0) -> np.ndarray:
     return out
 
 
-@numba.njit(cache=True, nogil=True)
-def _features(  # pragma: no cover - compiled
-    ii: np.ndarray, stride: int, px: np.ndarray, py: np.ndarray,
-    corner_off: np.ndarray, corner_w: np.ndarray, ptr: np.ndarray,
-) -> np.ndarray:
-    """F[m, k] = Σ_j w_j · ii[base_k + off_j] over feature m's rectangle corners j (CSR layout).
-
-    Candidates are the inner loop: neighbouring candidates read neighbouring integral-image cells
-    for the same corner, which keeps the gather in cache. Unsigned indices spare numba's
-    negative-index check in the inner loop (15 % of this kernel's time).
-    """
-    k_count = px.shape[0]
-    m_count = ptr.shape[0] - 1
-    base = (py * stride + px).astype(np.uint64)
-    out = np.zeros((m_count, k_count), dtype=np.float64)
-    for m in range(m_count):
-        row = out[m]
-        for j in range(ptr[m], ptr[m + 1]):
-            src = ii[corner_off[j] :]
-            w = corner_w[j]
-            for k in range(k_count):
-                row[k] += w * src[base[k]]
-    return out
+def _kernel_digest() -> str:
+    """16 hex digits naming the ahead-of-time module: a digest of what the compiled kernels depend on —
+    each one's signature, bytecode, constants and names, and the module constants it reads."""
+    h = hashlib.sha256()
+    for name, signature in ct_kernels.SIGNATURES.items():
+        h.update(f"{name}:{signature};".encode())
+        _digest_code(h, getattr(ct_kernels, name).__code__)
+    return h.hexdigest()[:16]
 
 
-@numba.njit(cache=True, nogil=True)
-def _features_grid(  # pragma: no cover - compiled
-    ii: np.ndarray, stride: int, gx0: int, gy0: int, gw: int, gh: int, cell: np.ndarray,
-    corner_off: np.ndarray, corner_w: np.ndarray, ptr: np.ndarray,
-) -> np.ndarray:
-    """:func:`_features` of candidates that fill much of their gw×gh bounding grid (top-left gx0, gy0
-    in the region): every grid position is computed with contiguous, vectorised loads, then the
-    candidates' cells (``cell`` = row · gw + column) are picked. Each value is the same sum, in the
-    same order, as :func:`_features` computes it, so the two give identical results."""
-    m_count = ptr.shape[0] - 1
-    k_count = cell.shape[0]
-    out = np.empty((m_count, k_count), dtype=np.float64)
-    acc = np.empty((gh, gw), dtype=np.float64)
-    flat = acc.reshape(-1)
-    for m in range(m_count):
-        acc[:] = 0.0
-        for j in range(ptr[m], ptr[m + 1]):
-            start = corner_off[j] + gy0 * stride + gx0
-            w = corner_w[j]
-            for gy in range(gh):
-                src = ii[start + gy * stride : start + gy * stride + gw]
-                dst = acc[gy]
-                for gx in range(gw):
-                    dst[gx] += w * src[gx]
-        for k in range(k_count):
-            out[m, k] = flat[cell[k]]
-    return out
+def _digest_code(h: Any, code: CodeType) -> None:
+    h.update(code.co_code)
+    h.update(repr((code.co_names, code.co_varnames)).encode())
+    for const in code.co_consts:
+        if isinstance(const, CodeType):
+            _digest_code(h, const)
+        else:
+            h.update(repr(const).encode())
+    for name in code.co_names:
+        value = vars(ct_kernels).get(name)
+        if isinstance(value, (int, float, str)):
+            h.update(f"{name}={value!r};".encode())
+
+
+def _load_kernels() -> tuple[ModuleType | None, tuple[Callable[..., np.ndarray], ...]]:
+    """CT's kernels: the ahead-of-time module built from these very functions if there is one (no
+    numba import at all, :mod:`tracker.ct_kernels`), else numba's JIT of them (cached on disk)."""
+    names = tuple(ct_kernels.SIGNATURES)
+    try:
+        aot = importlib.import_module(f"tracker._ct_aot_{_kernel_digest()}")
+    except ImportError:
+        import numba  # only here: the import alone is ~0.5 s, its first call set-up more
+
+        jit = numba.njit(cache=True, nogil=True)
+        return None, tuple(jit(getattr(ct_kernels, n)) for n in names)
+    return aot, tuple(getattr(aot, n) for n in names)
+
+
+KERNELS_AOT, (_features, _features_grid, _log_likelihoods, _neg_gaps, _add_soft, _sum_ratios) = _load_kernels()
 
 
 # Candidates filling at least this share of their bounding grid use _features_grid: CT's disk search
 # (78 % of its square) runs 2× faster there, ct-kalman's Gaussian sets (≈40 %) gather.
 _GRID_FILL = 0.6
-
-
-# log(exp(l) + ε) = max(l, log ε) + log1p(exp(−|l − log ε|)); where |l − log ε| > _SOFT_GAP the
-# second term is below double precision, and that is most (feature, candidate) pairs.
-_SOFT_GAP = 40.0
-
-
-@numba.njit(cache=True, nogil=True)
-def _log_likelihoods(  # pragma: no cover - compiled
-    F: np.ndarray, mu1: np.ndarray, a1: np.ndarray, b1: np.ndarray, mu0: np.ndarray, a0: np.ndarray, b0: np.ndarray,
-    log_eps: float, L: np.ndarray, near: np.ndarray,
-) -> None:
-    """L[c, m, k] = feature m's Gaussian log-likelihood of candidate k for class c (1 = target, 0 =
-    background) without ε; ``near`` marks where ε still changes log(exp(L) + ε). Branch-free, so it vectorises."""
-    m_count, k_count = F.shape
-    for m in range(m_count):
-        u1, s1, c1 = mu1[m], a1[m], b1[m]
-        u0, s0, c0 = mu0[m], a0[m], b0[m]
-        for k in range(k_count):
-            v = F[m, k]
-            l1 = -(v - u1) * (v - u1) * s1 - c1
-            l0 = -(v - u0) * (v - u0) * s0 - c0
-            L[0, m, k] = l1
-            L[1, m, k] = l0
-            near[0, m, k] = abs(l1 - log_eps) <= _SOFT_GAP
-            near[1, m, k] = abs(l0 - log_eps) <= _SOFT_GAP
-
-
-@numba.njit(cache=True, nogil=True)
-def _neg_gaps(flat: np.ndarray, idx: np.ndarray, log_eps: float) -> np.ndarray:  # pragma: no cover - compiled
-    out = np.empty(idx.shape[0])
-    for i in range(idx.shape[0]):
-        out[i] = -abs(flat[idx[i]] - log_eps)
-    return out
-
-
-@numba.njit(cache=True, nogil=True)
-def _add_soft(  # pragma: no cover - compiled
-    flat: np.ndarray, idx: np.ndarray, soft: np.ndarray, log_eps: float,
-) -> None:
-    for i in range(idx.shape[0]):
-        j = idx[i]
-        flat[j] = max(flat[j], log_eps) + soft[i]
-
-
-@numba.njit(cache=True, nogil=True)
-def _sum_ratios(L: np.ndarray, log_eps: float) -> np.ndarray:  # pragma: no cover - compiled
-    # max(L, log ε) is L + ε's term already where _add_soft wrote it (that value is ≥ log ε), and
-    # log(exp(L) + ε) to double precision elsewhere. Summed over m in order, as one loop would.
-    _, m_count, k_count = L.shape
-    out = np.zeros(k_count, dtype=np.float64)
-    for m in range(m_count):
-        for k in range(k_count):
-            out[k] += max(L[0, m, k], log_eps) - max(L[1, m, k], log_eps)
-    return out
 
 
 def _scores(
@@ -417,7 +353,8 @@ class CompressiveTracker:
         off = self._offsets.get(stride)
         if off is None:  # the region's row length is the same frame after frame: computed once per layout
             off = self._offsets[stride] = cy * stride + cx
-        px, py = xy[:, 0] - x0, xy[:, 1] - y0
+        # int64, as the kernels' fixed signatures take them (ct_kernels.SIGNATURES); no copy when xy is int64.
+        px, py = (xy[:, 0] - x0).astype(np.int64, copy=False), (xy[:, 1] - y0).astype(np.int64, copy=False)
         if len(xy) >= 64:
             gx0, gy0 = int(px.min()), int(py.min())
             gw, gh = int(px.max()) - gx0 + 1, int(py.max()) - gy0 + 1
@@ -459,12 +396,11 @@ class CompressiveTracker:
         cached = self._coefficients
         if cached is None or any(a is not b for a, b in zip(cached[0], model, strict=True)):
             # Once per model: a frame scores several candidate sets (search, probes) with the same μ, σ.
-            cached = self._coefficients = (model, (
-                self.mu_pos, 1.0 / (2.0 * self.sigma_pos**2 + _EPS), np.log(self.sigma_pos + _EPS),
-                self.mu_neg, 1.0 / (2.0 * self.sigma_neg**2 + _EPS), np.log(self.sigma_neg + _EPS),
-            ))
+            terms = (self.mu_pos, 1.0 / (2.0 * self.sigma_pos**2 + _EPS), np.log(self.sigma_pos + _EPS),
+                     self.mu_neg, 1.0 / (2.0 * self.sigma_neg**2 + _EPS), np.log(self.sigma_neg + _EPS))
+            cached = self._coefficients = (model, tuple(np.ascontiguousarray(t, dtype=np.float64) for t in terms))
         mu1, a1, b1, mu0, a0, b0 = cached[1]
-        return _scores(features, mu1, a1, b1, mu0, a0, b0, _LOG_EPS)
+        return _scores(np.ascontiguousarray(features, dtype=np.float64), mu1, a1, b1, mu0, a0, b0, _LOG_EPS)
 
     # --- public API -----------------------------------------------------------------------------
     def init(self, grey: Grey, box: BoxXYWH) -> None:
