@@ -284,7 +284,7 @@ class TabContext:
 
     @property
     def tuning(self) -> Any:
-        from app.tuning.state import TabTuning
+        from app.tuning.tab_tuning import TabTuning
 
         return TabTuning.of(self)
 
