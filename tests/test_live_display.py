@@ -30,7 +30,7 @@ class _Client:
         self.gui = gui
         self.sent: list = []
         self.scene = SimpleNamespace(_websock_interface=SimpleNamespace(queue_message=self.sent.append),
-                                     on_rect_select=lambda: (lambda fn: fn))
+                                     on_rect_select=lambda: (lambda fn: fn), on_click=lambda: (lambda fn: fn))
 
     def add_notification(self, *args, **kwargs):
         return SimpleNamespace(remove=lambda: None)
@@ -43,7 +43,9 @@ def tabs(tmp_path):
     server = viser.ViserServer(port=0, verbose=False)
     store = Store(tmp_path / "home")
     ctx = AppContext(ServeConfig(home=tmp_path / "home"), store)
-    service = SimpleNamespace(status=lambda: ServiceStatus("replay:x", "streaming", None, None, None, None))
+    floors: list = []
+    service = SimpleNamespace(status=lambda: ServiceStatus("replay:x", "streaming", None, None, None, None),
+                              set_floor=lambda calib: floors.append(calib) or tmp_path / "floor.json", floors=floors)
     display = live_panel.LiveDisplay(service)  # type: ignore[arg-type]
     live_panel._DISPLAYS[ctx] = display  # noqa: SLF001 - what on_serve does with --live
     panels = []
@@ -104,3 +106,54 @@ def test_each_live_frame_is_encoded_once_per_canvas_size_and_sent_to_every_tab_o
     display.offer(_frame())
     wait_for(lambda: len(panels[0].view.client.sent) == 2, "the next frame", 20)
     assert len(encoded) == 1 and len(panels[2].view.client.sent) == 1
+
+
+def test_four_floor_points_clicked_on_the_stream_and_typed_floor_coordinates_make_the_homography(tabs):
+    # Issue #18 §3 in the Live tab: Pick, four clicks on the colour image (mapped through the image the tab
+    # was sent), the floor coordinates typed in, Save -> the image-to-floor homography goes to the stream.
+    from app.web import render
+
+    display, panels = tabs
+    display.offer(_frame())
+    wait_for(lambda: all(p.view.client.sent for p in panels), "every tab to be sent the frame", 20)
+    editor, other = panels[0], panels[2]
+    assert editor.save_floor.disabled
+    editor.start_picking()
+    assert display.picking and "point **1** of 4" in editor.floor_points_md.content
+    pixels = [(20.5, 100.5), (140.5, 100.5), (130.5, 20.5), (30.5, 20.5)]  # frame px of the colour half
+    floor = [(0.0, 0.0), (0.8, 0.0), (0.8, 0.6), (0.0, 0.6)]
+    view, box, _ = editor._geometry  # noqa: SLF001
+    for k, (x, y) in enumerate(pixels):
+        tab = editor if k % 2 == 0 else other  # any editor's tab adds to the one calibration
+        v, b, _ = tab._geometry  # noqa: SLF001 - each tab clicks on the image it was sent (its canvas size)
+        tab.floor_click(b.content_to_canvas(*v.frame_to_half(x, y)))
+        clicked = display.floor_points[-1]
+        assert clicked == pytest.approx((x, y), abs=0.01)
+    assert not display.picking and not editor.save_floor.disabled and not other.save_floor.disabled
+    editor.floor_click(box.content_to_canvas(*view.frame_to_half(70, 70)))  # a fifth click is not a point
+    assert len(display.floor_points) == 4
+    # The marks are drawn on the stream (magenta, numbered) while the points are being picked.
+    display.offer(_frame())
+    wait_for(lambda: len(editor.view.client.sent) >= 2, "the next frame with the marks", 20)
+    img = cv2.imdecode(np.frombuffer(editor.view.client.sent[-1].rgb_data, np.uint8), cv2.IMREAD_COLOR)
+    s = img.shape[1] / box.padded_w
+    mx, my = view.frame_to_half(*pixels[0])
+    ring = img[int((box.pad_y + my) * s) - 3:int((box.pad_y + my) * s) + 4,
+               int((box.pad_x + mx) * s) - 3:int((box.pad_x + mx) * s) + 4].reshape(-1, 3).astype(int)
+    assert (np.abs(ring - (255, 0, 255)).max(axis=1) < 60).any()  # the mark's magenta around point 1
+    for field, f in zip(editor.floor_fields, floor):
+        field.value = f
+    calib = editor.calibrate()
+    assert display.service.floors == [calib]
+    for (x, y), f in zip(pixels, floor):
+        assert calib.to_floor(x, y) == pytest.approx(f, abs=1e-6)
+    assert display.floor_points == [] and editor.save_floor.disabled
+    # Typing the same floor coordinates twice is refused with one line, nothing handed over.
+    editor.start_picking()
+    for x, y in pixels:
+        editor.floor_click(box.content_to_canvas(*view.frame_to_half(x, y)))
+    editor.floor_fields[1].value = floor[0]
+    with pytest.raises(ValueError, match="same floor coordinates"):
+        editor.calibrate()
+    assert len(display.service.floors) == 1
+    assert render.canvas_to_frame(0.0, 0.0, view, box)[2] == -1  # (the padding: not a point)

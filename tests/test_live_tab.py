@@ -211,3 +211,38 @@ def test_guide_messages_go_out_from_the_live_tab_stream_once_a_box_is_drawn(scen
         rx.close()
     assert msg is not None and msg.frame > drawn_at and msg.state in ("tracking", "lost", "recovering")
     assert rx.rejected == []
+
+
+def test_a_floor_calibration_set_while_streaming_gives_floor_positions_and_goes_with_the_recording(
+        scene: Path, store: Store, tmp_path: Path) -> None:
+    # Issue #18 §3: the Live tab's homography applies to the running loop at once, is saved, and a recording
+    # saved afterwards gets it as its session's calibration.
+    from sessions.floor import FloorHomography, load_calibration, session_calibration_path
+
+    frames: list[LiveFrame] = []
+    floor_file = tmp_path / "floor" / "live.json"
+    live = LiveService(f"replay:{scene}@4", open_source_arg, "ct-kalman", load_params("ct-kalman"), store=store,
+                       recordings=store.home / "recordings", on_frame=frames.append, floor_file=floor_file)
+    try:
+        live.start()
+        wait_for(lambda: live.status().phase == "streaming" and frames, "the stream", 60)
+        h, w = frames[-1].frame.colour_bgr.shape[:2]
+        live.init_box(open_sequence(scene).ground_truth[frames[-1].frame.frame_id].box_xywh)
+        wait_for(lambda: frames[-1].box is not None, "the tracker's first box", 30)
+        assert frames[-1].floor_m is None and live.status().floor is None  # no calibration yet
+        calib = FloorHomography.from_points([(0, 0), (w, 0), (w, h), (0, h)], [(0, 0), (1.6, 0), (1.6, 1.2), (0, 1.2)])
+        assert live.set_floor(calib) == floor_file
+        assert load_calibration(floor_file).to_floor(w / 2, h / 2) == pytest.approx((0.8, 0.6))
+        assert live.status().floor is calib
+        n = len(frames)
+        got = wait_for(lambda: next((f for f in frames[n:] if f.box is not None and f.floor_m is not None), None),
+                       "a tracked frame with its floor position", 30)
+        assert got.floor_m == pytest.approx(calib.to_floor(*got.box.centre))
+        live.start_recording("floored")
+        wait_for(lambda: (p := live.status().recording) is not None and p.written >= 2, "2 recorded frames", 60)
+        saved = live.stop_recording()
+        assert saved is not None and saved.session == "floored"
+        kept = load_calibration(session_calibration_path(store.home, "floored"))
+        assert kept.to_floor(w, h) == pytest.approx((1.6, 1.2))
+    finally:
+        live.stop()

@@ -7,6 +7,12 @@ Nothing here knows viser: the web tool's Live tab (:mod:`app.web.live_panel`) ge
 Princeton layout ``ctrack record`` writes, and when it ends — stopped, or the source ended or failed
 while recording — it is registered as session ``<name>`` (:func:`register_recording`), so the other tabs
 can annotate it. What was recorded is kept whatever ended it.
+
+**Floor calibration** (:meth:`LiveService.set_floor`, e.g. four floor points clicked in the Live tab with
+their floor coordinates typed in): the homography applies to the running loop at once (each tracked
+frame's ``floor_m``, in the status and the guide messages), is saved to ``floor_file`` (``serve
+--live-floor`` loads such a file), and each recording saved while one is set gets it as its session's
+calibration (:func:`sessions.floor.session_calibration_path`).
 """
 
 from __future__ import annotations
@@ -20,11 +26,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from app.live.guide import GuideSink
+from app.live.guide import GuideMessage, GuideSink
 from app.live.recorder import RecordingProgress
 from app.live.run import WAITING, LiveStatus, LiveTracker, row_of, state_of
 from sessions.errors import DatasetError
-from sessions.floor import FloorCalibration
+from sessions.floor import FloorCalibration, save_calibration, session_calibration_path
 from sessions.sources import CapturedFrame, RecordingSummary, Source, SourceError
 from tracker.types import BoxXYWH, StepResult
 
@@ -40,6 +46,10 @@ class LiveFrame:
     box: BoxXYWH | None
     state: str
     row: int | None
+    floor_m: tuple[float, float] | None = None
+    """The box centre on the floor calibration's coordinates (m), None without a box or calibration."""
+    xyz_m: tuple[float, float, float] | None = None
+    """The target's camera-frame XYZ (m) from depth and intrinsics, or None."""
 
 
 @dataclass(frozen=True)
@@ -64,6 +74,8 @@ class ServiceStatus:
     """The recording saved last."""
     error: str | None
     """One line: why the stream or the last recording ended early (no device, unplugged, disk full)."""
+    floor: FloorCalibration | None = None
+    """The floor calibration in use (None: floor positions are not known)."""
 
 
 def recording_name(store: Store, stamp: float | None = None, folder: Path | None = None) -> str:
@@ -99,13 +111,15 @@ class LiveService:
         guides: sinks every tracked frame's guide message goes to (``ctrack live --guide``); the caller
             opens and closes them, and they outlive each Start/Stop.
         floor: floor calibration for the messages' ``floor_m``.
+        floor_file: where :meth:`set_floor` saves the calibration (None: not saved, only used and given
+            to the recordings).
     """
 
     def __init__(self, uri: str, open_source: Callable[[str], Source], tracker_name: str, params: Any, *,
                  store: Store, recordings: Path, seed: int = 0,
                  on_frame: Callable[[LiveFrame], None] | None = None,
                  on_change: Callable[[], None] | None = None, guides: list[GuideSink] | None = None,
-                 floor: FloorCalibration | None = None) -> None:
+                 floor: FloorCalibration | None = None, floor_file: Path | None = None) -> None:
         self.uri = uri
         self._open_source = open_source
         self.tracker_name = tracker_name
@@ -117,6 +131,7 @@ class LiveService:
         self.on_change = on_change
         self.guides = list(guides or [])
         self.floor = floor
+        self.floor_file = floor_file
         self._lock = threading.RLock()
         self._live: LiveTracker | None = None
         self._thread: threading.Thread | None = None
@@ -199,13 +214,29 @@ class LiveService:
                 self._save(live.recorder.last)  # a recording the end of the stream finished
             self._changed()
 
-    def _on_result(self, frame: CapturedFrame, result: StepResult | None, _msg: object) -> None:
+    def _on_result(self, frame: CapturedFrame, result: StepResult | None, msg: GuideMessage | None) -> None:
         if self.on_frame is None:
             return
         if result is None:
             self.on_frame(LiveFrame(frame, None, WAITING, None))
         else:
-            self.on_frame(LiveFrame(frame, result.box_xywh, state_of(result), row_of(result)))
+            floor_m, xyz_m = (msg.floor_m, msg.xyz_m) if msg is not None else (None, None)
+            self.on_frame(LiveFrame(frame, result.box_xywh, state_of(result), row_of(result), floor_m, xyz_m))
+
+    # -- floor calibration ----------------------------------------------------------------------------
+    def set_floor(self, floor: FloorCalibration | None) -> Path | None:
+        """Use ``floor`` from the next frame on (None: no floor positions); saved to ``floor_file``
+        (returned), and given to every recording saved from now on."""
+        with self._lock:
+            self.floor = floor
+            live = self._live
+        if live is not None:
+            live.floor = floor  # read once per tracked frame by the loop's thread
+        saved = None
+        if floor is not None and self.floor_file is not None:
+            saved = save_calibration(floor, self.floor_file)
+        self._changed()
+        return saved
 
     # -- recording ------------------------------------------------------------------------------------
     def start_recording(self, name: str | None = None) -> Path:
@@ -250,6 +281,10 @@ class LiveService:
             return None
         try:
             register_recording(self.store, summary.path, name)
+            with self._lock:
+                floor = self.floor
+            if floor is not None:  # the recording's own calibration, as `ctrack floor --session` keeps one
+                save_calibration(floor, session_calibration_path(self.store.home, name))
         except Exception as err:  # noqa: BLE001 - the folder stays; the tab says why it is not a session
             with self._lock:
                 self._error = f"{summary.path}: recorded, but not registered as a session ({err})"
@@ -267,7 +302,7 @@ class LiveService:
             live, phase, saved, error = self._live, self._phase, self._saved, self._error
         rec = live.recorder.progress() if live is not None and live.recorder is not None else None
         return ServiceStatus(self.uri, phase, live.status() if live is not None else self._last_status, rec, saved,
-                             error)
+                             error, self.floor)
 
     def _changed(self) -> None:
         if self.on_change is not None:

@@ -124,6 +124,8 @@ class FeedbackPanel(Panel):
         @view.client.scene.on_click()  # plain click only: shift-click is the Annotate corner move
         @for_editors(view)
         def _(ev: Any) -> None:
+            if view.canvas_owner is not None:  # the canvas shows another panel's image (the live stream)
+                return
             t0 = time.perf_counter()
             frame = self.frame_at_click(tuple(ev.screen_pos))
             if frame is not None:

@@ -17,6 +17,14 @@ display thread, drawing and encoding. It does not cover the network or the brows
 (a few ms on loopback; more on a remote viewer's link), nor the sensor's own exposure and USB
 transfer before the host got the frame.
 
+**Floor calibration** (robot guidance, issue #18 §3): *Pick 4 floor points*, click four points of the
+floor on the colour image (numbered marks appear on the stream, in every tab), type each one's floor
+coordinates in metres, *Save floor calibration*: the image→floor homography
+(:class:`sessions.floor.FloorHomography`) is used by the running loop at once (the status names the
+tracked target's floor position; the guide messages carry it), saved to ``<home>/floor/live.json``
+(``--live-floor`` loads it next time) and given to each recording saved from then on as its session's
+calibration (``<home>/floor/<session>.json``).
+
 While a tab shows the stream it owns that tab's canvas (``ClientView.canvas_owner``): the Annotate
 tab's frames are not drawn and its box gestures are ignored; untick *Show the live stream* (or open the
 recorded session) to annotate. A watch-only viewer (``--viewer-token``) sees the stream and the status,
@@ -42,7 +50,9 @@ from app.live.service import LiveFrame, LiveService, ServiceStatus
 from app.tuning.access import for_editors
 from app.web import render
 from app.web.context import PANELS, AppContext, ClientView, Panel, PanelSpec, register_panel
+from sessions.floor import FloorHomography
 from tracker.feedback import ROWS_BY_ID
+from tracker.types import BoxXYWH
 
 TAB = "Live"
 #: Box colour of the live tracker (BGR, as render.BoxDraw takes; orange), and its banner colours (RGB).
@@ -57,6 +67,10 @@ _DISPLAYS: weakref.WeakKeyDictionary[AppContext, LiveDisplay] = weakref.WeakKeyD
 
 
 JPEG_QUALITY = 80
+FLOOR_POINTS = 4  # the clicks a floor calibration takes (the homography is exact through 4)
+COLOUR_FLOOR_MARK = (255, 0, 255)  # BGR: magenta marks where floor points were clicked
+#: Floor coordinates the four fields start with (m): a 1 m square, to show the format.
+FLOOR_DEFAULTS = ((0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0))
 
 
 @dataclass(frozen=True)
@@ -70,7 +84,9 @@ class LiveImage:
     message: Any  # viser's BackgroundImageMessage
 
     @classmethod
-    def draw(cls, lf: LiveFrame, depth_vis: np.ndarray, canvas_wh: tuple[float, float]) -> LiveImage:
+    def draw(cls, lf: LiveFrame, depth_vis: np.ndarray, canvas_wh: tuple[float, float],
+             marks: tuple[tuple[float, float], ...] = ()) -> LiveImage:
+        """``marks``: floor points clicked so far (frame px), drawn numbered."""
         f = lf.frame
         h, w = f.colour_bgr.shape[:2]
         view = render.View.full(w, h)
@@ -78,7 +94,12 @@ class LiveImage:
         box = render.Letterbox.fit(2 * w, h, cw, ch)
         out_scale = min(1.0, cw / box.padded_w) if cw > 0 else 1.0  # no more pixels than the canvas shows
         label = lf.state if lf.row is None else f"{lf.state} · row {lf.row}"
+        if lf.floor_m is not None:
+            label += f" · ({lf.floor_m[0]:.2f}, {lf.floor_m[1]:.2f}) m"  # on the floor
         boxes = [] if lf.box is None else [render.BoxDraw(lf.box, COLOUR_LIVE, label, thickness=3)]
+        r = max(w / 160, 2.0)
+        boxes += [render.BoxDraw(BoxXYWH(x - r, y - r, 2 * r, 2 * r), COLOUR_FLOOR_MARK, str(k + 1), thickness=2)
+                  for k, (x, y) in enumerate(marks)]
         image = render.compose(f.colour_bgr, depth_vis, view, boxes, box, out_scale)
         banner = lf.state.upper() if lf.row is None else f"{lf.state.upper()} (row {lf.row})"
         render.draw_banner(image, banner, int(box.pad_x * out_scale) + 8, int(box.pad_y * out_scale) + 8,
@@ -109,6 +130,11 @@ class LiveDisplay:
         # Every frame-to-screen latency of this server, for its exit line: tracked frames, and frames shown
         # before a box was drawn (no tracker step in them).
         self.samples_ms: dict[bool, list[float]] = {True: [], False: []}
+        # Floor points clicked so far (frame px, any editor's tab: the stream and its calibration are the
+        # server's), while picking; drawn on the stream.
+        self.floor_points: list[tuple[float, float]] = []
+        self.picking = False
+        self.last: LiveFrame | None = None  # the frame shown last (its floor position is in the status)
         self._cv = threading.Condition()
         self._latest: LiveFrame | None = None
         self._poked = False
@@ -155,7 +181,7 @@ class LiveDisplay:
             if poked or now - last_status >= STATUS_PERIOD_S:
                 status = self.service.status()
                 for p in panels:
-                    p.show_status(status, self.not_drawn)
+                    p.show_status(status, self.not_drawn, self.last)
                 last_status = now
 
     def show(self, lf: LiveFrame, panels: list[LivePanel]) -> list[float]:
@@ -168,9 +194,11 @@ class LiveDisplay:
         if not by_size:
             return []
         depth_vis = render.colourise_depth(lf.frame.depth_m, lf.frame.colour_bgr.shape[:2])
+        self.last = lf
+        marks = tuple(self.floor_points)
         out = []
         for canvas_wh, group in by_size.items():
-            shown = LiveImage.draw(lf, depth_vis, canvas_wh)
+            shown = LiveImage.draw(lf, depth_vis, canvas_wh, marks)
             for p in group:
                 ms = p.send(shown)
                 if ms is not None:
@@ -193,8 +221,23 @@ class LiveDisplay:
         return "live: frame-to-screen latency, " + "; ".join(parts) if parts else None
 
 
-def status_markdown(st: ServiceStatus, latency: tuple[float, float] | None, not_drawn: int) -> str:
-    """The Live tab's status: source and phase, state and Table 1 row, rates, skips, latency, recording."""
+def floor_line(st: ServiceStatus, last: LiveFrame | None) -> str:
+    """Where the tracked target is on the floor (or why that is not known)."""
+    if st.floor is None:
+        return "Floor position: no floor calibration (*Floor calibration* below, or `--live-floor`)"
+    if last is None or last.box is None:
+        return "Floor position: no target tracked"
+    if last.floor_m is None:
+        return "Floor position: not known for this frame"
+    x, y = last.floor_m
+    xyz = "" if last.xyz_m is None else " · camera XYZ (" + ", ".join(f"{c:.2f}" for c in last.xyz_m) + ") m"
+    return f"Target on the floor: **x = {x:.3f} m, y = {y:.3f} m**{xyz}"
+
+
+def status_markdown(st: ServiceStatus, latency: tuple[float, float] | None, not_drawn: int,
+                    last: LiveFrame | None = None) -> str:
+    """The Live tab's status: source and phase, state and Table 1 row, rates, skips, latency, floor
+    position, recording."""
     live = st.live
     lines = [f"**Live: {st.phase}** · `{st.uri}`"]
     if live is not None and live.frame >= 0:
@@ -212,6 +255,8 @@ def status_markdown(st: ServiceStatus, latency: tuple[float, float] | None, not_
         lines.append(f"Frame-to-screen latency **{latency[0]:.0f} ms** (max {latency[1]:.0f} ms, last "
                      f"{LATENCY_WINDOW_S:g} s): camera frame received → tracked → image sent to this browser"
                      f"{tracker}")
+    if live is not None and live.frame >= 0:
+        lines.append(floor_line(st, last))
     rec = st.recording
     if rec is not None:
         lines.append(f"● Recording **{rec.written} frame(s), {rec.seconds:.1f} s** → `{rec.path}`"
@@ -238,6 +283,7 @@ class LivePanel(Panel):
         self._geometry: tuple[render.View, render.Letterbox, LiveFrame] | None = None  # of the image on screen
         self._send_lock = threading.Lock()
         self.start = self.stop = self.record = self.stop_record = self.open_saved = self.name = None
+        self.save_floor: Any = None
         if view.is_viewer:
             gui.add_markdown("*View only: you are watching the live demo.*")
         else:
@@ -249,6 +295,7 @@ class LivePanel(Panel):
             self.stop_record = gui.add_button("Stop recording")
             self.open_saved = gui.add_button("Open the recorded session", disabled=True,
                                              hint="Open the last recording in this tab's Annotate/Review tabs")
+            self._floor_gui(gui)
             self.start.on_click(for_editors(view, "Start failed")(lambda _ev: self.service.start()))
             self.stop.on_click(for_editors(view, "Stop failed")(lambda _ev: self.service.stop()))
             self.record.on_click(for_editors(view, "Record failed")(lambda _ev: self._record()))
@@ -263,6 +310,11 @@ class LivePanel(Panel):
         @for_editors(view, "Box not used")
         def _(ev) -> None:
             self._on_rect(ev.screen_min, ev.screen_max)
+
+        @view.client.scene.on_click()
+        @for_editors(view)  # a viewer's click picks nothing (silently: a click is not an edit attempt)
+        def _(ev) -> None:
+            self.floor_click(tuple(ev.screen_pos))
 
         self._take_or_release()
         self.display.add(self)
@@ -297,6 +349,75 @@ class LivePanel(Panel):
             self._latency.popleft()
         return ms
 
+    # -- floor calibration ----------------------------------------------------------------------------
+    def _floor_gui(self, gui: Any) -> None:
+        with gui.add_folder("Floor calibration (robot guidance)", expand_by_default=False):
+            self.floor_help = gui.add_markdown(
+                "*Pick 4 floor points*, click four points **of the floor** on the colour image, type where each "
+                "is on the floor (metres), then *Save*: the tracked target's floor position is shown above and "
+                "sent to the robot.")
+            self.pick = gui.add_button("Pick 4 floor points", hint="The next four clicks on the colour image")
+            self.floor_points_md = gui.add_markdown("")
+            self.floor_fields = [gui.add_vector2(f"Floor point {k + 1} [m]", initial_value=FLOOR_DEFAULTS[k], step=0.01)
+                                 for k in range(FLOOR_POINTS)]
+            self.save_floor = gui.add_button("Save floor calibration", disabled=True, color="green")
+        self.pick.on_click(for_editors(self.view, "Cannot pick floor points")(lambda _ev: self.start_picking()))
+        self.save_floor.on_click(for_editors(self.view, "Floor calibration not saved")(lambda _ev: self.calibrate()))
+        self._show_floor_points()
+
+    def start_picking(self) -> None:
+        d = self.display
+        d.floor_points, d.picking = [], True
+        self._show_floor_points()
+
+    def floor_click(self, uv: tuple[float, float]) -> None:
+        """A click on the stream: the next floor point while picking (on either half: one frame pixel)."""
+        d = self.display
+        if not d.picking or not self.showing or self._geometry is None:
+            return
+        view, box, _ = self._geometry
+        x, y, half = render.canvas_to_frame(uv[0], uv[1], view, box)
+        if half < 0:
+            return
+        d.floor_points = [*d.floor_points, (x, y)][:FLOOR_POINTS]
+        d.picking = len(d.floor_points) < FLOOR_POINTS
+        for p in d.panels:
+            p._show_floor_points()
+
+    def _show_floor_points(self) -> None:
+        if self.save_floor is None:
+            return
+        pts = self.display.floor_points
+        listed = " · ".join(f"{k + 1}: ({x:.0f}, {y:.0f}) px" for k, (x, y) in enumerate(pts))
+        if self.display.picking:
+            text = f"Click floor point **{len(pts) + 1}** of {FLOOR_POINTS} on the colour image. {listed}"
+        elif len(pts) == FLOOR_POINTS:
+            text = f"Clicked {listed}. Type their floor coordinates, then *Save*."
+        else:
+            text = ""
+        try:
+            self.floor_points_md.content = text
+            self.save_floor.disabled = len(pts) != FLOOR_POINTS
+        except Exception:  # noqa: BLE001 - the tab has gone
+            pass
+
+    def calibrate(self) -> FloorHomography:
+        """The homography from the clicked points and the typed floor coordinates, handed to the stream."""
+        pts = self.display.floor_points
+        if len(pts) != FLOOR_POINTS:
+            raise ValueError(f"click {FLOOR_POINTS} floor points first ({len(pts)} clicked)")
+        floor_m = [tuple(float(c) for c in f.value) for f in self.floor_fields]
+        if len(set(floor_m)) != FLOOR_POINTS:
+            raise ValueError("two floor points have the same floor coordinates: type each point's own")
+        calib = FloorHomography.from_points(pts, floor_m)
+        path = self.service.set_floor(calib)
+        self.display.floor_points = []
+        for p in self.display.panels:
+            p._show_floor_points()
+        where = f" → `{path}`" if path is not None else ""
+        self.view.notify("Floor calibration saved", f"{FLOOR_POINTS} points{where}", colour="green", seconds=6.0)
+        return calib
+
     def _on_rect(self, uv_min: Any, uv_max: Any) -> None:
         if not self.showing or self._geometry is None:
             return  # the canvas is the Annotate tab's
@@ -309,10 +430,10 @@ class LivePanel(Panel):
                          colour="green", seconds=2.0)
 
     # -- status and recording -------------------------------------------------------------------------
-    def show_status(self, st: ServiceStatus, not_drawn: int) -> None:
+    def show_status(self, st: ServiceStatus, not_drawn: int, last: LiveFrame | None = None) -> None:
         lat = [ms for _, ms in self._latency]
         latency = (float(np.median(lat)), max(lat)) if lat else None
-        text = status_markdown(st, latency, not_drawn)
+        text = status_markdown(st, latency, not_drawn, last)
         try:
             if self.status.content != text:
                 self.status.content = text
@@ -360,12 +481,17 @@ def on_serve(ctx: AppContext, _server: Any, args: argparse.Namespace | None) -> 
     tracker = getattr(args, "live_tracker", None) or "rgbd"
     params = load_params(tracker, None, getattr(args, "live_preset", None) or "default")
     floor_path = getattr(args, "live_floor", None)
+    floor_file = ctx.config.home / "floor" / "live.json"  # where the Live tab saves its calibration
+    if floor_path is None and floor_file.is_file():
+        floor_path = floor_file  # the one calibrated in the Live tab last time
+        print(f"ctrack serve: live: floor calibration from {floor_file}", file=sys.stderr, flush=True)
     floor = load_calibration(floor_path) if floor_path is not None else None
     guides = [open_guide(url) for url in getattr(args, "live_guide", None) or []]
     for g in guides:
         print(f"ctrack serve: live: guide stream on {g.url}", file=sys.stderr, flush=True)
     service = LiveService(uri, open_source_arg, tracker, params, store=ctx.store,
-                          recordings=ctx.config.home / "recordings", guides=guides, floor=floor)
+                          recordings=ctx.config.home / "recordings", guides=guides, floor=floor,
+                          floor_file=floor_file)
     display = LiveDisplay(service)
     said: list[str | None] = [None]
 

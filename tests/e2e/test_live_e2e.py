@@ -158,3 +158,65 @@ def test_a_viewer_watches_but_cannot_draw_or_record(browser, scene, tmp_path, ar
         ctx.close()
     finally:
         srv.stop()
+
+
+def _css(page, x: float, y: float, frame_w: int = 640, frame_h: int = 480) -> tuple[float, float]:
+    """A colour-image pixel of the side-by-side composite fitted into the canvas -> page coordinates."""
+    bb = page.locator('canvas[data-engine^="three.js"]').bounding_box()
+    s = min(bb["width"] / (2 * frame_w), bb["height"] / frame_h)
+    ox, oy = bb["x"] + (bb["width"] - 2 * frame_w * s) / 2, bb["y"] + (bb["height"] - frame_h * s) / 2
+    return ox + x * s, oy + y * s
+
+
+def test_floor_calibration_by_clicking_four_floor_points_gives_the_targets_floor_position(
+        browser, scene, tmp_path, artifacts):
+    # Issue #18 §3 in the Live tab: four floor points clicked on the stream, their floor coordinates typed in
+    # metres -> the homography is saved and the tracked target's floor position is in the status.
+    from sessions.floor import load_calibration
+    from sessions.readers import open_sequence
+
+    home = tmp_path / "home"
+    srv = start_server(home, "--sequence", str(scene), "--live", f"replay:{scene}@{FPS}")
+    try:
+        page = _open(browser, srv.url)
+        wait_for(lambda: _streaming(page), "the stream in the Live tab", 120)
+        assert "no floor calibration" in _status(page)
+        page.get_by_text("Floor calibration (robot guidance)", exact=True).click()
+        page.get_by_role("button", name="Pick 4 floor points", exact=True).click()
+        page.get_by_text(re.compile(r"Click floor point 1 of 4")).first.wait_for(timeout=30_000)
+        pixels = [(100, 100), (540, 100), (540, 380), (100, 380)]
+        floor = [(0.0, 0.0), (0.8, 0.0), (0.8, 0.6), (0.0, 0.6)]
+        close_notifications(page)
+        for k, (x, y) in enumerate(pixels):
+            page.mouse.click(*_css(page, x + 0.5, y + 0.5))
+            if k < 3:  # each click is taken before the next (the server numbers them)
+                page.get_by_text(re.compile(rf"Click floor point {k + 2} of 4")).first.wait_for(timeout=30_000)
+        page.get_by_text(re.compile(r"Clicked 1: \(\d+, \d+\) px")).first.wait_for(timeout=30_000)
+        _shot(page, artifacts, "floor-points")  # the four numbered marks on the stream
+        for k, (fx, fy) in enumerate(floor):
+            row = page.locator(f"xpath=//label[normalize-space(.)='Floor point {k + 1} [m]']"
+                               "/ancestor::div[contains(@class,'mantine-Flex-root')][1]//input")
+            for i, value in enumerate((fx, fy)):
+                row.nth(i).fill(str(value))
+                row.nth(i).press("Enter")
+        page.evaluate("document.activeElement && document.activeElement.blur()")
+        save = page.get_by_role("button", name="Save floor calibration", exact=True)
+        wait_for(lambda: save.is_enabled(), "Save enabled once four points are clicked", 30)
+        save.click()
+        page.locator(".mantine-Notification-root", has_text="Floor calibration saved").first.wait_for(timeout=30_000)
+        path = home / "floor" / "live.json"
+        calib = wait_for(lambda: path.is_file() and load_calibration(path), "the saved calibration", 30)
+        for (x, y), f in zip(pixels, floor):  # the clicks land within a pixel of where they were aimed
+            assert calib.to_floor(x + 0.5, y + 0.5) == pytest.approx(f, abs=0.01)
+        # A tracked box: its floor position in the status, a point of the floor inside the image.
+        frame = int(re.search(r"frame (\d+)", _status(page)).group(1))
+        box = open_sequence(scene).ground_truth[frame].box_xywh
+        _drag(page, box.x, box.y, box.x + box.w, box.y + box.h)
+        got = wait_for(lambda: re.search(r"Target on the floor: x = (-?\d+\.\d+) m, y = (-?\d+\.\d+) m", _status(page)),
+                       "the target's floor position in the status", 60)
+        u, v = calib.to_image(float(got.group(1)), float(got.group(2)))
+        assert 0 <= u <= 640 and 0 <= v <= 480, (u, v)
+        _shot(page, artifacts, "floor")
+        page.close()
+    finally:
+        srv.stop()
