@@ -91,6 +91,15 @@ class StoreSink:
 Listener = Callable[[TuningEvent], None]
 
 
+def notify_all(listeners: list[Listener], kind: TuningEvent) -> None:
+    """Call each of ``listeners`` (a copy of the list: one may unsubscribe) with ``kind``."""
+    for cb in list(listeners):
+        try:
+            cb(kind)
+        except Exception:  # noqa: BLE001 - a broken panel or tab must not stop the others
+            traceback.print_exc()
+
+
 class TuningState:
     """Controller of the tuning view for one server (see the module docstring).
 
@@ -146,11 +155,7 @@ class TuningState:
         return lambda: self._listeners.remove(cb) if cb in self._listeners else None
 
     def _notify(self, kind: TuningEvent) -> None:
-        for cb in list(self._listeners):
-            try:
-                cb(kind)
-            except Exception:  # noqa: BLE001 - a broken tab must not stop the others
-                traceback.print_exc()
+        notify_all(self._listeners, kind)
 
     # ---- session ----------------------------------------------------------------------------------
 

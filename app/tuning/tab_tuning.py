@@ -3,11 +3,10 @@ from session to session, so a panel built once keeps listening to the right :cla
 
 from __future__ import annotations
 
-import traceback
 from collections.abc import Callable
 from typing import Any
 
-from app.tuning.state import Listener, TuningEvent, TuningState
+from app.tuning.state import Listener, TuningEvent, TuningState, notify_all
 
 
 class TabTuning:
@@ -52,11 +51,7 @@ class TabTuning:
         setattr(self.target, name, value)
 
     def _forward(self, kind: TuningEvent) -> None:
-        for cb in list(self._listeners):
-            try:
-                cb(kind)
-            except Exception:  # noqa: BLE001 - a broken panel must not stop the others
-                traceback.print_exc()
+        notify_all(self._listeners, kind)
 
     def _bind(self) -> bool:
         """Listen to the tab's session's state (once); True if that changed the state listened to."""
