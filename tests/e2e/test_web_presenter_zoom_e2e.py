@@ -26,13 +26,17 @@ NOTES = Path("/work/notes")  # where the helper's screenshots go when it exists 
 def _canvas(tab: Tab) -> np.ndarray:
     tab.close_notifications()  # a toast over the canvas is in the screenshot
     png = tab.canvas.screenshot(timeout=60_000)
-    return cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE).astype(np.float32)
+    grey = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE)
+    # At 1/8 scale: viser renders the canvas at an adaptive resolution (lower when the machine is slow),
+    # which blurs one tab's picture against another's; the region shown is what is compared.
+    small = cv2.resize(grey, (grey.shape[1] // 8, grey.shape[0] // 8), interpolation=cv2.INTER_AREA)
+    return small.astype(np.float32)
 
 
 def _diff(a: np.ndarray, b: np.ndarray) -> float:
-    if a.shape != b.shape:
-        return 255.0
-    return float(np.abs(a - b).mean())
+    d = 255.0 if a.shape != b.shape else float(np.abs(a - b).mean())
+    print(f"canvas difference {d:.2f}")  # in the test's output: how far apart the pictures were
+    return d
 
 
 def test_a_viewer_shows_the_presenters_zoom_and_pan(browser, start_server, demo_home, artifacts: Path) -> None:
