@@ -688,8 +688,13 @@ def test_presenter_mode_viewers_show_the_presenters_zoom_and_pan(panels) -> None
     ctx.client_is_viewer = lambda client: client.client_id == 8
     viewer_client = _Client()
     viewer_client.client_id = 8
+    viewer_client.gui = view.client.gui
     viewer = ClientView(ctx, viewer_client)  # type: ignore[arg-type]
     assert viewer.is_viewer and not view.is_viewer
+    from app.web.context import ViewerNotice
+
+    notice = ViewerNotice(viewer, "player")  # what a viewer's Annotate tab has in place of the player
+    viewer.panels.append(notice)
     ctx.views.update({7: view, 8: viewer})
     follow_presenters(ctx)
     ctx.presenter_mode = True
@@ -705,12 +710,15 @@ def test_presenter_mode_viewers_show_the_presenters_zoom_and_pan(panels) -> None
     player.pointer.handle("wheel 0.3 0.45 -200 #2")
     assert viewer.free_view == view.free_view is not None
     assert viewer.view == view.view  # what the viewer's last image was drawn with: the presenter's region
+    zoom_line = player.status.content.split("  \n")[-1]
+    assert zoom_line.startswith("Zoom: x ") and notice.where.content.endswith(zoom_line)  # and it says so
     player.pointer.handle("pan -0.05 0.0 #3")
     assert viewer.view == view.view and viewer.view.region[0] > 0
     player.zoom.value = True  # M
     assert viewer.zoom and viewer.free_view is None and viewer.view == view.view
     player.whole_frame()  # R
     assert viewer.view == view.view == render.View.full(W, H)
+    assert "Zoom" not in notice.where.content
     sent = len(viewer_client.scene.images)
     player.pointer.handle("pan 0.1 0.1 #4")  # nothing to pan on the whole frame: no re-send to viewers
     assert len(viewer_client.scene.images) == sent

@@ -23,7 +23,7 @@ from collections.abc import Callable
 from typing import Any, TypeVar
 
 from app import auth
-from app.web.context import AppContext, ClientView, Event, Topic
+from app.web.context import AppContext, ClientView, Event, Topic, ViewerNotice
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -106,6 +106,9 @@ def follow_presenters(ctx: AppContext) -> None:
         for v in viewers_of(ev):
             if same_view(ev.view, v):
                 v.request_redraw()
+                for p in v.panels:
+                    if isinstance(p, ViewerNotice):  # names the region shown, as the presenter's status does
+                        p.on_frame()
 
     ctx.bus.subscribe(Topic.VIEW_CHANGED, follow_view)
 

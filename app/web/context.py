@@ -104,7 +104,7 @@ class ViewerNotice(Panel):
             return
         v = self.view
         n = v.ctx.n_frames
-        self.where.content = (f"**{v.ctx.session_name}** — frame **{v.index}** / {n - 1}" if n
+        self.where.content = (f"**{v.ctx.session_name}** — frame **{v.index}** / {n - 1}{v.zoom_text()}" if n
                               else "**No session open.**")
 
     def on_session(self) -> None:

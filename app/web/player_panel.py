@@ -236,16 +236,7 @@ class PlayerPanel(Panel):
         return "".join(f"  \n{note}" for p in self.view.panels if (note := p.status_note(index)))
 
     def _zoom_text(self) -> str:
-        """Which part of the frame the zoom view shows (frame pixels), so a magnified view is not
-        mistaken for the whole frame."""
-        v = self.view
-        if v.view is None or not (v.zoom or v.free_view is not None):
-            return ""
-        zv = v.current_view(v.view.frame_w, v.view.frame_h)
-        rx, ry, rw, rh = zv.region
-        if zv.scale <= 1.0 and (rw, rh) == (zv.frame_w, zv.frame_h):
-            return "  \nZoom: no box to zoom on yet"
-        return f"  \nZoom: x {rx}–{rx + rw}, y {ry}–{ry + rh} (×{zv.scale:.1f})"
+        return self.view.zoom_text()
 
     def on_annotations(self) -> None:
         self.on_frame()

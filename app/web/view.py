@@ -207,6 +207,17 @@ class ClientView:
                 return render.View.zoom_on(box, width, height)
         return render.View.full(width, height)
 
+    def zoom_text(self) -> str:
+        """Which part of the frame the zoom view shows (frame pixels), as a status line (with its line
+        break), so a magnified view is not mistaken for the whole frame; "" on the whole frame."""
+        if self.view is None or not (self.zoom or self.free_view is not None):
+            return ""
+        zv = self.current_view(self.view.frame_w, self.view.frame_h)
+        rx, ry, rw, rh = zv.region
+        if zv.scale <= 1.0 and (rw, rh) == (zv.frame_w, zv.frame_h):
+            return "  \nZoom: no box to zoom on yet"
+        return f"  \nZoom: x {rx}–{rx + rw}, y {ry}–{ry + rh} (×{zv.scale:.1f})"
+
     def zoom_target(self):
         """The box the zoom view centres on: this frame's GT, else the nearest labelled frame's box
         (so zooming works on a frame still to be drawn), else the last zoom target."""

@@ -53,7 +53,10 @@ def test_a_viewer_shows_the_presenters_zoom_and_pan(browser, start_server, demo_
         px, py = presenter.frame_to_css(200, 300)
         presenter.page.mouse.move(px, py)
         presenter.page.mouse.wheel(0, -300)
-        wait_for(lambda: ZOOM.search(presenter.status_text()), "the presenter's status to name the zoomed region")
+        region = wait_for(lambda: ZOOM.search(presenter.status_text()), "the presenter's status to name the region")
+        # The viewer's line names the same region (its status follows the presenter's).
+        wait_for(lambda: (m := ZOOM.search(viewer.status_text())) and m.group(0) == region.group(0),
+                 f"the viewer's status to name the region {region.group(0)} (shows {viewer.status_text()!r})")
         (zoomed,) = wait_for(lambda: _diff(img := _canvas(viewer), whole) > 8 and _diff(img, _canvas(presenter)) < 4
                              and (img,), "the viewer's canvas to show the presenter's zoomed view", timeout_s=60)
         try:
