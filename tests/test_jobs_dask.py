@@ -191,6 +191,27 @@ def test_workers_undo_dasks_malloc_trim_setting(cluster):
         assert faults_after < 2000
 
 
+@pytest.mark.timeout(600)  # a hung worker (cv2 thread pool across fork) must fail, not wait
+def test_local_workers_start_with_the_trackers_kernels_compiled(sequences):
+    # The fork server runs every built-in tracker once, so its forked workers don't each load numba's kernels
+    # on their first job (and a cv2 thread pool started there would have hung them: the first job must finish).
+    def uncompiled_kernels() -> list[str]:
+        import sys
+
+        from numba.core.registry import CPUDispatcher
+
+        return [f"{name}.{attr}" for name, module in list(sys.modules.items()) if name.startswith("tracker.")
+                for attr, value in vars(module).items() if isinstance(value, CPUDispatcher) and not value.signatures]
+
+    with Engine(workers=1, verbose=False) as eng:
+        kernels_before_any_job = list(eng.client.run(uncompiled_kernels).values())
+        params = to_dict(registry.get("rgbd").default_params())
+        ref = SequenceRef(sequences[0].name, str(sequences[0]))
+        done = list(eng.stream([Job(ref, "rgbd", params, 0, keep_frames=False)]))
+    assert kernels_before_any_job == [[]]
+    assert done[0].record is not None
+
+
 def test_an_unreachable_scheduler_is_one_line(sequences, capsys):
     import socket
 
