@@ -689,6 +689,7 @@ def test_presenter_mode_viewers_show_the_presenters_zoom_and_pan(panels) -> None
     viewer_client = _Client()
     viewer_client.client_id = 8
     viewer_client.gui = view.client.gui
+    viewer_client.scene = _SceneWithEvents(view.client.scene._events, viewer_client.scene)  # noqa: SLF001
     viewer = ClientView(ctx, viewer_client)  # type: ignore[arg-type]
     assert viewer.is_viewer and not view.is_viewer
     from app.web.context import ViewerNotice
@@ -719,6 +720,16 @@ def test_presenter_mode_viewers_show_the_presenters_zoom_and_pan(panels) -> None
     player.whole_frame()  # R
     assert viewer.view == view.view == render.View.full(W, H)
     assert "Zoom" not in notice.where.content
+    # The viewer's depth readout follows its own pointer too (its tab has no player: the timeline has the channel).
+    from app.web.timeline_panel import TimelinePanel
+
+    timeline = TimelinePanel(viewer)
+    viewer.panels.append(timeline)
+    assert timeline.pointer is not None
+    timeline.pointer.handle("move 0.3 0.45 #1")
+    assert timeline.depth.content.startswith("Depth at (")
+    timeline.pointer.handle("wheel 0.3 0.45 -300 #2")  # a viewer's wheel changes nothing: it follows
+    assert viewer.free_view is None
     sent = len(viewer_client.scene.images)
     player.pointer.handle("pan 0.1 0.1 #4")  # nothing to pan on the whole frame: no re-send to viewers
     assert len(viewer_client.scene.images) == sent

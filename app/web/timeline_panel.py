@@ -17,7 +17,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from app.web import render
+from app.web import pointer, render
 from app.web.context import ClientView, Panel
 from app.web.player_panel import player_of
 from sessions.store.types import Annotation, Origin
@@ -145,7 +145,6 @@ def depth_at(depth_m: np.ndarray | None, x: float, y: float) -> float | None:
 
 
 DEPTH_IDLE = "Depth: point at the image for the depth under the pointer"
-DEPTH_CLICK = "Depth: click the image for the depth there"
 
 
 def depth_text(depth_m: np.ndarray | None, x: float, y: float) -> str:
@@ -166,8 +165,8 @@ class TimelinePanel(Panel):
         self.legend = gui.add_html(f'<div style="font-size:0.8em;padding:0 0.6em">{legend_html()} '
                                    "— the strip under the image; click it to go to a frame</div>")
         # Depth readout: the pixel under the pointer (hover, forwarded by the player's page script; a click too).
-        player = player_of(view)  # a viewer's tab has none (no page script): its readout follows clicks only
-        self._idle = DEPTH_IDLE if player is not None else DEPTH_CLICK
+        player = player_of(view)
+        self._idle = DEPTH_IDLE
         self.depth = gui.add_markdown(self._idle)
         self._hover: tuple[float, float] | None = None
         self.colour_bar = gui.add_image(depth_colour_bar(), label=f"depth {DEPTH_NEAR_M:g} m … {DEPTH_FAR_M:g} m",
@@ -182,8 +181,14 @@ class TimelinePanel(Panel):
         if view.band is not None:
             self.other_band = view.band
         view.band = self.band
+        self.pointer: pointer.PointerChannel | None = None
         if player is not None:
             player.hover_listeners.append(self.hover)
+        else:  # a viewer's tab has no player: the page script comes from here, for the hover only (the
+            # wheel and pan do nothing: the view follows the presenter's)
+            self.pointer = pointer.PointerChannel(gui, on_wheel=lambda *_: None, on_pan=lambda *_: None,
+                                                  on_error=lambda err: view.notify_error("Depth readout", err),
+                                                  on_hover=self.hover)
 
         @view.client.scene.on_click()  # plain click only: shift-click is the Annotate corner move
         def _(ev: Any) -> None:

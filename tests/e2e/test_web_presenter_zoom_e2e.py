@@ -71,6 +71,11 @@ def test_a_viewer_shows_the_presenters_zoom_and_pan(browser, start_server, demo_
         presenter.page.mouse.up(button="right")
         wait_for(lambda: _diff(img := _canvas(viewer), zoomed) > 4 and _diff(img, _canvas(presenter)) < 4,
                  "the viewer's canvas to follow the pan", timeout_s=60)
+        # The viewer's own pointer reads the depth where it hovers (its tab has the page script too).
+        vx, vy = viewer.frame_to_css(200, 300)
+        viewer.page.mouse.move(vx - 20, vy)
+        viewer.page.mouse.move(vx, vy, steps=4)
+        viewer.page.get_by_text(re.compile(r"Depth at \(\d+, \d+\): \d+\.\d{3} m")).first.wait_for(timeout=30_000)
         # R: the whole frame again, on both.
         presenter.press("r")
         wait_for(lambda: not ZOOM.search(presenter.status_text()), "R on the presenter's tab")
