@@ -193,18 +193,23 @@ def test_workers_undo_dasks_malloc_trim_setting(cluster):
 
 @pytest.mark.timeout(600)  # a hung worker (cv2 thread pool across fork) must fail, not wait
 def test_local_workers_start_with_the_trackers_kernels_compiled(sequences):
-    # The fork server runs every built-in tracker once, so its forked workers don't each load numba's kernels
-    # on their first job (and a cv2 thread pool started there would have hung them: the first job must finish).
-    def uncompiled_kernels() -> list[str]:
+    # The fork server runs every built-in tracker once, so its forked workers don't each load CT's kernels (JIT:
+    # numba's cache; or the ahead-of-time module) on their first job (a cv2 thread pool started there would have
+    # hung them: the first job must finish).
+    def kernels_not_ready() -> list[str]:
         import sys
 
+        import tracker.ct
+
+        if tracker.ct.KERNELS_AOT is not None:  # compiled ahead of time (scripts/build_kernels.py): loaded?
+            return [] if tracker.ct.KERNELS_AOT.__name__ in sys.modules else [tracker.ct.KERNELS_AOT.__name__]
         from numba.core.registry import CPUDispatcher
 
         return [f"{name}.{attr}" for name, module in list(sys.modules.items()) if name.startswith("tracker.")
                 for attr, value in vars(module).items() if isinstance(value, CPUDispatcher) and not value.signatures]
 
     with Engine(workers=1, verbose=False) as eng:
-        kernels_before_any_job = list(eng.client.run(uncompiled_kernels).values())
+        kernels_before_any_job = list(eng.client.run(kernels_not_ready).values())
         params = to_dict(registry.get("rgbd").default_params())
         ref = SequenceRef(sequences[0].name, str(sequences[0]))
         done = list(eng.stream([Job(ref, "rgbd", params, 0, keep_frames=False)]))

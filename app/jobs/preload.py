@@ -1,8 +1,8 @@
 """Imported once by the fork server that local Dask workers are forked from (see engine._preload_forkserver):
 what a worker's first job would otherwise import for itself — the readers, the store's version stamp, the
 built-in trackers (and with them cv2, numba, scipy) — so each forked worker starts with them loaded. Each
-built-in tracker also runs once on two small frames here: numba's kernels are then loaded (from its cache, or
-compiled) once for all workers, not on every worker's first job."""
+built-in tracker also runs once on two small frames here: CT's kernels (numba's JIT where no ahead-of-time module
+was built) and first-run allocations are then paid once for all workers, not on every worker's first job."""
 
 from __future__ import annotations
 
