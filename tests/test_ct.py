@@ -90,6 +90,20 @@ def test_gaussian_update_is_the_closed_form() -> None:
     np.testing.assert_allclose(sigma2, np.sqrt(lam * sigma**2 + (1 - lam) * s_new**2 + lam * (1 - lam) * (mu - m_new) ** 2))
 
 
+def test_gaussian_update_gives_the_bits_of_numpys_mean_and_std() -> None:
+    rng = np.random.default_rng(8)
+    lam = 0.85
+    for n in (1, 2, 37, 150, 1001):
+        wide = rng.normal(900.0, 400.0, size=(50, n + 40)) * rng.uniform(0.1, 3.0, size=(50, 1))
+        for samples in (wide[:, :n], wide[:, 40:], np.ascontiguousarray(wide[:, :n])):  # _train's slices too
+            mu, sigma = rng.normal(size=50), rng.uniform(0.5, 2.0, size=50)
+            m_new, s_new = samples.mean(axis=1), samples.std(axis=1)
+            mu2, sigma2 = update_gaussian(mu, sigma, samples, lam)
+            np.testing.assert_array_equal(mu2, lam * mu + (1.0 - lam) * m_new)
+            np.testing.assert_array_equal(
+                sigma2, np.sqrt(lam * sigma**2 + (1.0 - lam) * s_new**2 + lam * (1.0 - lam) * (mu - m_new) ** 2))
+
+
 def test_init_blends_the_unit_prior_with_the_positive_disk(trained: Trained) -> None:
     ct, grey, box = trained
     pos = np.array([box.x, box.y], dtype=np.int64) + disk_offsets(4.0)

@@ -210,8 +210,14 @@ def _scores(
 
 def update_gaussian(mu: np.ndarray, sigma: np.ndarray, samples: np.ndarray, lam: float) -> tuple[np.ndarray, np.ndarray]:
     """CT's running Gaussian update (the module docstring's formula); ``samples`` is M×N (feature × sample)."""
-    mu_new = samples.mean(axis=1)
-    sigma_new = samples.std(axis=1)  # population std, as cv::meanStdDev
+    # samples.mean(axis=1) and samples.std(axis=1) (population std, as cv::meanStdDev) in numpy's own
+    # operations and order, so the same bits, with the sum that both take computed once.
+    n = samples.shape[1]
+    mean = np.true_divide(np.add.reduce(samples, axis=1, keepdims=True), n)
+    dev = samples - mean
+    np.multiply(dev, dev, out=dev)
+    sigma_new = np.sqrt(np.true_divide(np.add.reduce(dev, axis=1), n))
+    mu_new = mean[:, 0]
     sigma_out = np.sqrt(lam * sigma**2 + (1.0 - lam) * sigma_new**2 + lam * (1.0 - lam) * (mu - mu_new) ** 2)
     return lam * mu + (1.0 - lam) * mu_new, sigma_out
 
