@@ -13,8 +13,11 @@ Each decoding-excluded figure is also given by process CPU time, which a loaded 
 
 Runs are interleaved: each of the ``--runs`` rounds runs every measurement once, so a change in the
 machine's load hits all of them alike; the load average before and after is in the result.
-Decoding included: frames decoded by a thread ahead of the tracker (``app.running.Prefetch``, what
-``ctrack track`` does) and, as ``fps_incl_serial``, decoded in line before each step (the old way).
+Decoding included: frames decoded by threads ahead of the tracker (``app.running.Prefetch``, what
+``ctrack track`` does: ``decode_workers`` of them, two for files on two cores), as
+``fps_incl_one_decoder`` by one such thread, and as ``fps_incl_serial`` decoded in line before each
+step (the old way). On a machine whose cores are busy with other work the threads have no core to run on
+and the three come out alike.
 
 ``--baseline-cmd "PROGRAM {list} {box}"`` adds an external tracker measured in the same rounds: the
 bench's frames are written once as lossless PNGs, ``{list}`` is a file naming them one per line and
@@ -42,7 +45,7 @@ import cv2
 import numpy as np
 
 from app.commands.table import _parse_assignments
-from app.running import FrameCache, Prefetch, _progress, load_params, open_sequence_arg, track
+from app.running import FrameCache, Prefetch, _progress, decode_workers, load_params, open_sequence_arg, track
 from sessions.frames import GroundTruth, Sequence
 from tracker import registry
 from tracker.params import replace_path, to_dict
@@ -130,6 +133,7 @@ class SpeedRow:
     ratio_to_mil: float | None  # fps_excl / mil's fps_excl in this run
     fps_incl_serial: float | None = None  # median over runs, decoded in line before each step (no decoder thread)
     ratio_to_baseline: float | None = None  # fps_excl / the --baseline-cmd row's fps_excl in this run
+    fps_incl_one_decoder: float | None = None  # median over runs, decoded by one thread ahead (Prefetch workers=1)
 
 
 def _warm_up(seq: Sequence, cache: FrameCache, name: str, params: Any) -> None:
@@ -147,11 +151,13 @@ def _time_excl(seq: Sequence, cache: FrameCache, name: str, params: Any) -> tupl
     return outcome.stats.fps, len(outcome.records) / max(time.process_time() - c0, 1e-9)
 
 
-def _time_incl(seq: Sequence, start: int, stop: int, name: str, params: Any, threaded: bool) -> float:
-    """Decoding-included fps of one run: wall time from the first decode to the last step."""
+def _time_incl(seq: Sequence, start: int, stop: int, name: str, params: Any, threaded: bool,
+               workers: int | None = None) -> float:
+    """Decoding-included fps of one run: wall time from the first decode to the last step; ``threaded``:
+    decoded by ``workers`` Prefetch threads (default: as ``ctrack track`` decodes), else in line."""
     t0 = time.perf_counter()
     if threaded:
-        source: Any = Prefetch(seq, start, stop)
+        source: Any = Prefetch(seq, start, stop, workers=workers)
     else:
         source = ((seq.load_colour(i), seq.load_depth(i)) for i in range(start, stop))
     outcome = track(seq, name, params, seed=0, frames=source, start=start)
@@ -249,6 +255,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         cpu: list[list[float]] = [[] for _ in jobs]
         incl: list[list[float]] = [[] for _ in jobs]
         serial: list[list[float]] = [[] for _ in jobs]
+        one: list[list[float]] = [[] for _ in jobs]
+        workers = decode_workers(seq)
         base_fps: list[float] = []
         base_cpu: list[float] = []
         # Rounds outermost: every measurement once per round, so the machine's load drifts over all alike.
@@ -265,6 +273,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
                 if not setting:
                     incl[j].append(_time_incl(seq, start, stop, t, p, threaded=True))
                     serial[j].append(_time_incl(seq, start, stop, t, p, threaded=False))
+                    if workers > 1:
+                        one[j].append(_time_incl(seq, start, stop, t, p, threaded=True, workers=1))
     med = statistics.median
     rows: list[SpeedRow] = []
     if baseline is not None:
@@ -272,7 +282,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
                              None))
     for j, (t, setting, _) in enumerate(jobs):
         rows.append(SpeedRow(t, setting, med(excl[j]), med(incl[j]) if incl[j] else None, med(cpu[j]), tuple(excl[j]),
-                             None, med(serial[j]) if serial[j] else None))
+                             None, med(serial[j]) if serial[j] else None,
+                             fps_incl_one_decoder=med(one[j]) if one[j] else None))
     mil = next((r.fps_excl for r in rows if r.tracker == "mil" and r.setting == ""), None)
     ref = rows[0].fps_excl if baseline is not None else None
     rows = [SpeedRow(**{**asdict(r), "ratio_to_mil": r.fps_excl / mil if mil else None,
@@ -288,6 +299,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         "load_avg_before": list(load_before),
         "load_avg_after": list(os.getloadavg()),
         "baseline_cmd": args.baseline_cmd,
+        "decode_workers": workers,  # Prefetch threads behind fps_incl
         # What each tracker's base row ran with: its preset, then the parameter file over it if given.
         "presets": {t: presets.get(t, "default") for t in trackers},
         "params_files": {t: params_files[t] for t in trackers if t in params_files},
@@ -301,7 +313,8 @@ def render(result: dict[str, Any]) -> str:
     lines = [
         f"bench on {result['sequence']} ({w}×{h}, {result['frames']} frames, {_runs_said(result['runs'])}, "
         f"cv2 threads {result['cv2_threads']}, cpus {result['cpus']}{_load_said(result)})",
-        f"{'tracker':<10} {'setting':<28} {'fps (no decode)':>16} {'fps (decode)':>13} {'serial':>7} {'× mil':>7} "
+        f"{'tracker':<10} {'setting':<28} {'fps (no decode)':>16} {'fps (decode)':>13} {'1 dec.':>7} {'serial':>7} "
+        f"{'dec/no':>7} {'× mil':>7} "
         f"{'× base':>7} {'CPU-time fps':>13} {'× mil':>7} {'× base':>7}",
     ]
     rows = result["rows"]
@@ -319,13 +332,19 @@ def render(result: dict[str, Any]) -> str:
             base = f"({result['presets'][t]}" + (f" + {Path(result['params_files'][t]).name})"
                                                    if t in result["params_files"] else ")")
         lines.append(f"{t:<10} {r['setting'] if r['setting'] and r['setting'] != '--baseline-cmd' else base:<28} "
-                     f"{r['fps_excl']:>16.1f} {num(r['fps_incl']):>13} {num(r.get('fps_incl_serial')):>7} "
+                     f"{r['fps_excl']:>16.1f} {num(r['fps_incl']):>13} {num(r.get('fps_incl_one_decoder')):>7} "
+                     f"{num(r.get('fps_incl_serial')):>7} {num(_incl_ratio(r), '.2f'):>7} "
                      f"{num(r['ratio_to_mil']):>7} {num(r.get('ratio_to_baseline'), '.2f'):>7} "
                      f"{r['cpu_fps_excl']:>13.1f} {num(r['cpu_fps_excl'] / mil_cpu if mil_cpu else None):>7} "
                      f"{num(r['cpu_fps_excl'] / base_cpu if base_cpu else None, '.2f'):>7}")
     if not any(r["tracker"] == "mil" for r in rows):
         lines.append("(no mil in --trackers: no ratios to mil)")
     return "\n".join(lines)
+
+
+def _incl_ratio(row: dict[str, Any]) -> float | None:
+    """Decoding-included over decoding-excluded fps (issue 21 asks ≥ 0.7 for rgbd on two cores)."""
+    return row["fps_incl"] / row["fps_excl"] if row.get("fps_incl") and row["fps_excl"] else None
 
 
 def _load_said(result: dict[str, Any]) -> str:
