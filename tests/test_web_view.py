@@ -636,6 +636,12 @@ def test_depth_readout_follows_the_hovering_pointer_through_the_zoom_region(pane
     assert abs(zx - full_x) > 5  # the zoom region's pixel, not the whole frame's at that canvas point
     player.pointer.handle("out #4")  # the pointer left the canvas
     assert timeline.depth.content == DEPTH_IDLE
+    view.canvas_owner = "Live"  # the canvas shows the live stream: hover, wheel and pan are not about the frames
+    player.pointer.handle("move 0.3 0.45;wheel 0.3 0.45 -300 #5")
+    assert timeline.depth.content == DEPTH_IDLE and view.free_view is not None
+    region = view.free_view.region
+    player.pointer.handle("wheel 0.3 0.45 -300;pan 0.05 0 #6")
+    assert view.free_view.region == region
 
 
 def test_hover_is_coalesced_one_call_at_a_time_latest_position_last() -> None:

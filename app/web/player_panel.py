@@ -119,6 +119,8 @@ class PlayerPanel(Panel):
     # -- wheel zoom and pan (app.web.pointer) ---------------------------------------------------------
     def wheel(self, u: float, v: float, delta_y: float) -> None:
         """The wheel over canvas point (u, v): zoom in or out about the frame point under it."""
+        if self.view.canvas_owner is not None:  # the canvas shows another panel's image (the live stream)
+            return
         with self._pointer_lock:
             cur, box = self.view.view, self.view.letterbox
             if cur is None or box is None:
@@ -130,6 +132,8 @@ class PlayerPanel(Panel):
 
     def pan(self, du: float, dv: float) -> None:
         """A drag by (du, dv) of the canvas: the frame follows the pointer."""
+        if self.view.canvas_owner is not None:
+            return
         with self._pointer_lock:
             cur, box = self.view.view, self.view.letterbox
             if cur is None or box is None:

@@ -282,6 +282,8 @@ class TimelinePanel(Panel):
 
     def hover(self, uv: tuple[float, float] | None) -> None:
         """The pointer moved over the canvas (or left it: None)."""
+        if self.view.canvas_owner is not None:  # over another panel's image (the live stream): not our frame
+            uv = None
         self._hover = uv
         if uv is None:
             if self.depth.content != self._idle:
