@@ -45,7 +45,8 @@ def tabs(tmp_path):
     ctx = AppContext(ServeConfig(home=tmp_path / "home"), store)
     floors: list = []
     service = SimpleNamespace(status=lambda: ServiceStatus("replay:x", "streaming", None, None, None, None),
-                              set_floor=lambda calib: floors.append(calib) or tmp_path / "floor.json", floors=floors)
+                              set_floor=lambda calib: floors.append(calib) or tmp_path / "floor.json", floors=floors,
+                              floor=None, floor_file=None)
     display = live_panel.LiveDisplay(service)  # type: ignore[arg-type]
     live_panel._DISPLAYS[ctx] = display  # noqa: SLF001 - what on_serve does with --live
     panels = []
@@ -148,6 +149,9 @@ def test_four_floor_points_clicked_on_the_stream_and_typed_floor_coordinates_mak
     for (x, y), f in zip(pixels, floor):
         assert calib.to_floor(x, y) == pytest.approx(f, abs=1e-6)
     assert display.floor_points == [] and editor.save_floor.disabled
+    display.service.floor = calib  # what LiveService.set_floor keeps
+    editor._show_floor_points()  # noqa: SLF001
+    assert editor.floor_points_md.content.startswith("In use: a homography through 4 clicked points")
     # Typing the same floor coordinates twice is refused with one line, nothing handed over.
     editor.start_picking()
     for x, y in pixels:

@@ -40,6 +40,7 @@ import threading
 import time
 import weakref
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import cv2
@@ -221,6 +222,18 @@ class LiveDisplay:
         return "live: frame-to-screen latency, " + "; ".join(parts) if parts else None
 
 
+def floor_in_use(floor: Any, path: Any) -> str:
+    """What floor calibration the stream uses, for the calibration fold."""
+    if floor is None:
+        return "*No floor calibration in use.*"
+    if isinstance(floor, FloorHomography):
+        what = f"a homography through {len(floor.image_px)} clicked points"
+    else:
+        what = "a floor plane fitted to depth"
+    saved = f", saved in `{path}`" if path is not None and Path(path).is_file() else ""
+    return f"In use: {what}{saved}."
+
+
 def floor_line(st: ServiceStatus, last: LiveFrame | None) -> str:
     """Where the tracked target is on the floor (or why that is not known)."""
     if st.floor is None:
@@ -394,7 +407,7 @@ class LivePanel(Panel):
         elif len(pts) == FLOOR_POINTS:
             text = f"Clicked {listed}. Type their floor coordinates, then *Save*."
         else:
-            text = ""
+            text = floor_in_use(getattr(self.service, "floor", None), getattr(self.service, "floor_file", None))
         try:
             self.floor_points_md.content = text
             self.save_floor.disabled = len(pts) != FLOOR_POINTS

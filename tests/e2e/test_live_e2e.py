@@ -206,9 +206,12 @@ def test_floor_calibration_by_clicking_four_floor_points_gives_the_targets_floor
         page.locator(".mantine-Notification-root", has_text="Floor calibration saved").first.wait_for(timeout=30_000)
         path = home / "floor" / "live.json"
         calib = wait_for(lambda: path.is_file() and load_calibration(path), "the saved calibration", 30)
+        page.get_by_text(re.compile(r"In use: a homography through 4 clicked points")).first.wait_for(timeout=30_000)
         for (x, y), f in zip(pixels, floor):  # the clicks land within a pixel of where they were aimed
             assert calib.to_floor(x + 0.5, y + 0.5) == pytest.approx(f, abs=0.01)
-        # A tracked box: its floor position in the status, a point of the floor inside the image.
+        # A tracked box: its floor position in the status, a point of the floor inside the image. (A loaded
+        # machine may have reached the replay's end by now: _streaming plays it again, the calibration stays.)
+        wait_for(lambda: _streaming(page), "the stream before drawing the box", 120)
         frame = int(re.search(r"frame (\d+)", _status(page)).group(1))
         box = open_sequence(scene).ground_truth[frame].box_xywh
         _drag(page, box.x, box.y, box.x + box.w, box.y + box.h)
