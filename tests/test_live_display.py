@@ -13,7 +13,7 @@ import pytest
 from app.live.service import LiveFrame, ServiceStatus
 from app.web import live_panel
 from app.web.context import AppContext, ClientView, ServeConfig
-from sessions.sources.base import CapturedFrame
+from sessions.sources.base import CameraIntrinsics, CapturedFrame
 from sessions.store import Store
 from tests.e2e.ui import wait_for
 from tracker.types import BoxXYWH
@@ -22,6 +22,7 @@ pytestmark = pytest.mark.slow  # a viser server per test (CONTRIBUTING: Running)
 
 W, H = 160, 120
 COLOUR_BGR = (30, 60, 200)
+K = CameraIntrinsics(200.0, 200.0, W / 2, H / 2, W, H)
 
 
 class _Client:
@@ -46,7 +47,7 @@ def tabs(tmp_path):
     floors: list = []
     service = SimpleNamespace(status=lambda: ServiceStatus("replay:x", "streaming", None, None, None, None),
                               set_floor=lambda calib: floors.append(calib) or tmp_path / "floor.json", floors=floors,
-                              floor=None, floor_file=None)
+                              floor=None, floor_file=None, intrinsics=lambda: K)
     display = live_panel.LiveDisplay(service)  # type: ignore[arg-type]
     live_panel._DISPLAYS[ctx] = display  # noqa: SLF001 - what on_serve does with --live
     panels = []
@@ -161,3 +162,33 @@ def test_four_floor_points_clicked_on_the_stream_and_typed_floor_coordinates_mak
         editor.calibrate()
     assert len(display.service.floors) == 1
     assert render.canvas_to_frame(0.0, 0.0, view, box)[2] == -1  # (the padding: not a point)
+
+
+def test_the_floor_plane_fitted_to_the_frames_depth_anchored_by_the_four_points(tabs):
+    # The other calibration of issue #18 §3, from the same four clicks: the floor plane fitted to the depth of
+    # the frame shown (here a floor 1.5 m straight below the camera), its floor axes fixed by the points.
+    from sessions.floor import FloorPlane, back_project
+
+    display, panels = tabs
+    display.offer(_frame())  # depth 1.5 m everywhere: the floor
+    wait_for(lambda: panels[0].view.client.sent, "the frame", 20)
+    editor = panels[0]
+    editor.start_picking()
+    view, box, _ = editor._geometry  # noqa: SLF001
+    pixels = [(20.5, 100.5), (140.5, 100.5), (130.5, 20.5), (30.5, 20.5)]
+    for x, y in pixels:
+        editor.floor_click(box.content_to_canvas(*view.frame_to_half(x, y)))
+
+    def typed(u: float, v: float) -> tuple[float, float]:
+        # Floor coordinates of a right-handed floor frame (z up, towards the camera): x right, y up the image.
+        p = back_project(np.array([u]), np.array([v]), np.array([1.5]), K)[0]
+        return float(p[0] + 1.0), float(-p[1] + 2.0)
+
+    for field, (x, y) in zip(editor.floor_fields, pixels):
+        field.value = typed(x, y)
+    calib = editor.calibrate(plane=True)
+    assert isinstance(calib, FloorPlane) and display.service.floors == [calib]
+    assert calib.inlier_rms_m < 1e-3
+    for u, v in [(70.5, 50.5), (10.5, 110.5)]:  # other floor pixels land on their floor coordinates
+        p = back_project(np.array([u]), np.array([v]), np.array([1.5]), K)[0]
+        assert calib.to_floor_xyz(p) == pytest.approx(typed(u, v), abs=1e-3)

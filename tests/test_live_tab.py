@@ -230,6 +230,7 @@ def test_a_floor_calibration_set_while_streaming_gives_floor_positions_and_goes_
         live.init_box(open_sequence(scene).ground_truth[frames[-1].frame.frame_id].box_xywh)
         wait_for(lambda: frames[-1].box is not None, "the tracker's first box", 30)
         assert frames[-1].floor_m is None and live.status().floor is None  # no calibration yet
+        assert live.intrinsics() is not None and live.intrinsics().width == w  # for the floor plane's fit
         calib = FloorHomography.from_points([(0, 0), (w, 0), (w, h), (0, h)], [(0, 0), (1.6, 0), (1.6, 1.2), (0, 1.2)])
         assert live.set_floor(calib) == floor_file
         assert load_calibration(floor_file).to_floor(w / 2, h / 2) == pytest.approx((0.8, 0.6))

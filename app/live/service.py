@@ -32,6 +32,7 @@ from app.live.run import WAITING, LiveStatus, LiveTracker, row_of, state_of
 from sessions.errors import DatasetError
 from sessions.floor import FloorCalibration, save_calibration, session_calibration_path
 from sessions.sources import CapturedFrame, RecordingSummary, Source, SourceError
+from sessions.sources.base import CameraIntrinsics
 from tracker.types import BoxXYWH, StepResult
 
 if TYPE_CHECKING:
@@ -224,6 +225,12 @@ class LiveService:
             self.on_frame(LiveFrame(frame, result.box_xywh, state_of(result), row_of(result), floor_m, xyz_m))
 
     # -- floor calibration ----------------------------------------------------------------------------
+    def intrinsics(self) -> CameraIntrinsics | None:
+        """The running source's colour intrinsics (None: not streaming, or the source has none)."""
+        with self._lock:
+            live = self._live
+        return live.source.intrinsics if live is not None else None
+
     def set_floor(self, floor: FloorCalibration | None) -> Path | None:
         """Use ``floor`` from the next frame on (None: no floor positions); saved to ``floor_file``
         (returned), and given to every recording saved from now on."""

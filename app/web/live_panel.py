@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import functools
 import sys
 import threading
 import time
@@ -51,7 +52,7 @@ from app.live.service import LiveFrame, LiveService, ServiceStatus
 from app.tuning.access import for_editors
 from app.web import render
 from app.web.context import PANELS, AppContext, ClientView, Panel, PanelSpec, register_panel
-from sessions.floor import FloorHomography
+from sessions.floor import FloorHomography, FloorPlane
 from tracker.feedback import ROWS_BY_ID
 from tracker.types import BoxXYWH
 
@@ -229,7 +230,7 @@ def floor_in_use(floor: Any, path: Any) -> str:
     if isinstance(floor, FloorHomography):
         what = f"a homography through {len(floor.image_px)} clicked points"
     else:
-        what = "a floor plane fitted to depth"
+        what = f"a floor plane fitted to depth (rms {floor.inlier_rms_m * 100:.1f} cm)"
     saved = f", saved in `{path}`" if path is not None and Path(path).is_file() else ""
     return f"In use: {what}{saved}."
 
@@ -297,6 +298,7 @@ class LivePanel(Panel):
         self._send_lock = threading.Lock()
         self.start = self.stop = self.record = self.stop_record = self.open_saved = self.name = None
         self.save_floor: Any = None
+        self.save_plane: Any = None
         if view.is_viewer:
             gui.add_markdown("*View only: you are watching the live demo.*")
         else:
@@ -373,9 +375,16 @@ class LivePanel(Panel):
             self.floor_points_md = gui.add_markdown("")
             self.floor_fields = [gui.add_vector2(f"Floor point {k + 1} [m]", initial_value=FLOOR_DEFAULTS[k], step=0.01)
                                  for k in range(FLOOR_POINTS)]
-            self.save_floor = gui.add_button("Save floor calibration", disabled=True, color="green")
-        self.pick.on_click(for_editors(self.view, "Cannot pick floor points")(lambda _ev: self.start_picking()))
-        self.save_floor.on_click(for_editors(self.view, "Floor calibration not saved")(lambda _ev: self.calibrate()))
+            self.save_floor = gui.add_button("Save floor calibration", disabled=True, color="green",
+                                             hint="The image-to-floor homography through the four points")
+            self.save_plane = gui.add_button("Save as floor plane (depth)", disabled=True,
+                                             hint="The floor plane fitted to this frame's depth, its axes fixed by the "
+                                                  "four points: no parallax for a target above the floor (needs the "
+                                                  "source's intrinsics)")
+        editors = functools.partial(for_editors, self.view)
+        self.pick.on_click(editors("Cannot pick floor points")(lambda _ev: self.start_picking()))
+        self.save_floor.on_click(editors("Floor calibration not saved")(lambda _ev: self.calibrate()))
+        self.save_plane.on_click(editors("Floor plane not saved")(lambda _ev: self.calibrate(plane=True)))
         self._show_floor_points()
 
     def start_picking(self) -> None:
@@ -410,25 +419,37 @@ class LivePanel(Panel):
             text = floor_in_use(getattr(self.service, "floor", None), getattr(self.service, "floor_file", None))
         try:
             self.floor_points_md.content = text
-            self.save_floor.disabled = len(pts) != FLOOR_POINTS
+            self.save_floor.disabled = self.save_plane.disabled = len(pts) != FLOOR_POINTS
         except Exception:  # noqa: BLE001 - the tab has gone
             pass
 
-    def calibrate(self) -> FloorHomography:
-        """The homography from the clicked points and the typed floor coordinates, handed to the stream."""
+    def calibrate(self, *, plane: bool = False) -> FloorHomography | FloorPlane:
+        """The homography from the clicked points and the typed floor coordinates (``plane``: the floor
+        plane fitted to the depth of the frame shown, anchored by them), handed to the stream."""
         pts = self.display.floor_points
         if len(pts) != FLOOR_POINTS:
             raise ValueError(f"click {FLOOR_POINTS} floor points first ({len(pts)} clicked)")
         floor_m = [tuple(float(c) for c in f.value) for f in self.floor_fields]
         if len(set(floor_m)) != FLOOR_POINTS:
             raise ValueError("two floor points have the same floor coordinates: type each point's own")
-        calib = FloorHomography.from_points(pts, floor_m)
+        calib: FloorHomography | FloorPlane
+        if plane:
+            k = self.service.intrinsics()
+            shown = self._geometry[2].frame if self._geometry is not None else None
+            if k is None or shown is None or shown.depth_m is None:
+                raise ValueError("the floor plane needs the frame's depth and the camera's intrinsics "
+                                 f"({'no intrinsics from this source' if k is None else 'no depth in this frame'}); "
+                                 "Save floor calibration makes the homography from the points alone")
+            calib = FloorPlane.fit(shown.depth_m, k).anchored(pts, floor_m, k)
+        else:
+            calib = FloorHomography.from_points(pts, floor_m)
         path = self.service.set_floor(calib)
         self.display.floor_points = []
         for p in self.display.panels:
             p._show_floor_points()
         where = f" → `{path}`" if path is not None else ""
-        self.view.notify("Floor calibration saved", f"{FLOOR_POINTS} points{where}", colour="green", seconds=6.0)
+        what = f"floor plane, {FLOOR_POINTS} anchor points" if plane else f"{FLOOR_POINTS} points"
+        self.view.notify("Floor calibration saved", f"{what}{where}", colour="green", seconds=6.0)
         return calib
 
     def _on_rect(self, uv_min: Any, uv_max: Any) -> None:
