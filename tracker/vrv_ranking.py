@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 
 if TYPE_CHECKING:
@@ -25,9 +26,18 @@ def class_histograms(bins_kp: np.ndarray, labels: np.ndarray, n_classes: int, bi
     """
     k = bins_kp.shape[0]
     stride = (n_classes + 1) * bins
-    code = bins_kp.astype(np.intp)
-    code += (np.arange(k, dtype=np.intp) * stride)[:, None] + (labels * bins)[None, :]
-    counts = np.bincount(code.ravel(), minlength=k * stride).reshape(k, n_classes + 1, bins)[:, 1:].astype(np.float64)
+    n = k * stride
+    if n <= np.iinfo(np.uint16).max and bins_kp.size < 2**24:
+        # The same integer counts from one cv2.calcHist over uint16 codes (each code its own unit-wide bin;
+        # float32 counts are exact below 2²⁴): ~4× cheaper than np.bincount over intp codes.
+        code16 = bins_kp.astype(np.uint16)
+        code16 += (np.arange(k, dtype=np.uint16) * stride)[:, None] + (labels * bins).astype(np.uint16)[None, :]
+        flat = cv2.calcHist([code16.reshape(1, -1)], [0], None, [n], [0, n]).ravel()
+    else:
+        code = bins_kp.astype(np.intp)
+        code += (np.arange(k, dtype=np.intp) * stride)[:, None] + (labels * bins)[None, :]
+        flat = np.bincount(code.ravel(), minlength=n)
+    counts = flat.reshape(k, n_classes + 1, bins)[:, 1:].astype(np.float64)
     sizes = np.bincount(labels, minlength=n_classes + 1)[1:].astype(np.float64)
     return np.divide(counts, sizes[None, :, None], out=np.zeros_like(counts), where=sizes[None, :, None] > 0)
 
