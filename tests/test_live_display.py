@@ -1,4 +1,4 @@
-"""The Live tab's display thread (app/web/live_panel.py) without a browser: each live frame is drawn and
+"""The Live tab's display thread (app/web/live_display.py) without a browser: each live frame is drawn and
 JPEG-encoded once per canvas size, and every tab of that size is sent the same bytes (issue #18)."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from app.live.service import LiveFrame, ServiceStatus
-from app.web import live_panel
+from app.web import live_display, live_panel
 from app.web.context import AppContext, ClientView, ServeConfig
 from sessions.sources.base import CameraIntrinsics, CapturedFrame
 from sessions.store import Store
@@ -48,7 +48,7 @@ def tabs(tmp_path):
     service = SimpleNamespace(status=lambda: ServiceStatus("replay:x", "streaming", None, None, None, None),
                               set_floor=lambda calib: floors.append(calib) or tmp_path / "floor.json", floors=floors,
                               floor=None, floor_file=None, intrinsics=lambda: K)
-    display = live_panel.LiveDisplay(service)  # type: ignore[arg-type]
+    display = live_display.LiveDisplay(service)  # type: ignore[arg-type]
     live_panel._DISPLAYS[ctx] = display  # noqa: SLF001 - what on_serve does with --live
     panels = []
     for k, canvas in enumerate([(1000.0, 500.0), (1000.0, 500.0), (800.0, 600.0)]):
@@ -75,13 +75,13 @@ def test_each_live_frame_is_encoded_once_per_canvas_size_and_sent_to_every_tab_o
 
     display, panels = tabs
     encoded: list[np.ndarray] = []
-    real = live_panel.background_message
+    real = live_display.background_message
 
     def counting(image, *args, **kwargs):
         encoded.append(image.copy())
         return real(image, *args, **kwargs)
 
-    monkeypatch.setattr(live_panel, "background_message", counting)
+    monkeypatch.setattr(live_display, "background_message", counting)
     display.offer(_frame())
     wait_for(lambda: all(p.view.client.sent for p in panels), "every tab to be sent the frame", 20)
     a, b, c = (p.view.client.sent[0] for p in panels)

@@ -286,17 +286,23 @@ def test_review_flags_show_in_the_status_line_until_confirmed(panels) -> None:
     assert "Review:" not in player.status.content and review.items == []
 
 
-def test_the_feedback_jump_slider_following_the_cursor_never_moves_it_back(panels) -> None:
-    # The Feedback tab's "Jump to frame" slider follows the cursor the same way (set on every frame).
+def _feedback_tab(view):
+    """The Feedback tab's panel over a tuning state of its own, added to the tab's panels; with the state."""
     from app.tuning.feedback_panel import FeedbackPanel
     from app.tuning.state import TuningState
 
-    view, _, _ = panels
     state = TuningState(view.ctx)
     view.ctx.on_close(state.close)
     view.ctx.tuning = state
     feedback = FeedbackPanel(view)
     view.panels.append(feedback)
+    return feedback, state
+
+
+def test_the_feedback_jump_slider_following_the_cursor_never_moves_it_back(panels) -> None:
+    # The Feedback tab's "Jump to frame" slider follows the cursor the same way (set on every frame).
+    view, _, _ = panels
+    feedback, _ = _feedback_tab(view)
     view.goto(3)
     view.index = 5
     feedback.jump.value = 3
@@ -451,17 +457,13 @@ def test_the_feedback_tab_has_each_measures_sliders_beside_its_plot_and_a_frame_
     # Issue #19, tuning layout: λ0/λ1 over d_CD, ε0 over d_D, δ0/δ1 over s_hist, γ in one fold, all in
     # the Feedback tab; a slider there changes the tuning state (so the Tune tab's widget follows), and
     # the plots carry a marker series at the frame shown.
-    from app.tuning.feedback_panel import FeedbackPanel
-    from app.tuning.state import TuningState
     from app.tuning.tune_panel import TunePanel
     from tracker import feedback as fbk
 
     view, _, _ = panels
-    state = TuningState(view.ctx)
-    view.ctx.on_close(state.close)
-    view.ctx.tuning = state
-    feedback, tune = FeedbackPanel(view), TunePanel(view)
-    view.panels += [feedback, tune]
+    feedback, state = _feedback_tab(view)
+    tune = TunePanel(view)
+    view.panels.append(tune)
     assert [[f.path for f in p.fields] for p in feedback.sliders] == [
         [f"feedback.{b}" for b in m.bounds] for m in fbk.MEASURES] + [
         ["ct_kalman.ct.search_radius_px", "feedback.lost_radius_factor"]]
@@ -495,15 +497,8 @@ def test_the_feedback_tab_has_each_measures_sliders_beside_its_plot_and_a_frame_
 def test_the_feedback_tab_has_one_full_slider_ranges_toggle_for_all_its_folds(panels) -> None:
     # Issue #19: one "Full slider ranges" box for the Feedback tab, not one per fold; it switches the
     # sliders of every fold (λ0 in d_CD's, ε0 in d_D's) between their fine and declared ranges.
-    from app.tuning.feedback_panel import FeedbackPanel
-    from app.tuning.state import TuningState
-
     view, _, _ = panels
-    state = TuningState(view.ctx)
-    view.ctx.on_close(state.close)
-    view.ctx.tuning = state
-    feedback = FeedbackPanel(view)
-    view.panels.append(feedback)
+    feedback, _ = _feedback_tab(view)
     assert all(p.full_ranges is None for p in feedback.sliders)  # no fold has a box of its own
     labels = [h.label for h in view.client.gui._gui_input_handle_from_uuid.values()  # noqa: SLF001
               if getattr(h, "label", None) == "Full slider ranges"]

@@ -121,15 +121,7 @@ class FeedbackPanel(Panel):
             if frame is not None and frame != view.index:
                 view.goto(frame, t0=time.perf_counter())
 
-        @view.client.scene.on_click()  # plain click only: shift-click is the Annotate corner move
-        @for_editors(view)
-        def _(ev: Any) -> None:
-            if view.canvas_owner is not None:  # the canvas shows another panel's image (the live stream)
-                return
-            t0 = time.perf_counter()
-            frame = self.frame_at_click(tuple(ev.screen_pos))
-            if frame is not None:
-                view.goto(frame, t0=t0)
+        view.client.scene.on_click()(for_editors(view)(view.band_click(self.frame_at_click)))
 
         # The labelling timeline (Annotate tab), when there, keeps the band and shows this one under its own.
         timeline = next((p for p in view.panels if isinstance(p, TimelinePanel)), None)

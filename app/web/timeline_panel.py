@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from typing import Any
 
 import cv2
@@ -190,17 +189,7 @@ class TimelinePanel(Panel):
                                                   on_error=lambda err: view.notify_error("Depth readout", err),
                                                   on_hover=self.hover)
 
-        @view.client.scene.on_click()  # plain click only: shift-click is the Annotate corner move
-        def _(ev: Any) -> None:
-            if view.canvas_owner is not None:  # the canvas shows another panel's image (the live stream)
-                return
-            t0 = time.perf_counter()
-            frame = self.frame_at_click(tuple(ev.screen_pos))
-            if frame is not None:
-                if frame != view.index:
-                    view.goto(frame, t0=t0)
-                return
-            self.read_depth(tuple(ev.screen_pos))
+        view.client.scene.on_click()(view.band_click(self.frame_at_click, elsewhere=self.read_depth))
 
         self.on_annotations()
 

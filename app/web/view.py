@@ -124,6 +124,27 @@ class ClientView:
         self.request_redraw(t0=t0 if t0 is not None else time.perf_counter(), playback=playback)
         self._announce_frame()
 
+    def band_click(self, frame_at: Callable[[tuple[float, float]], int | None],
+                   elsewhere: Callable[[tuple[float, float]], None] | None = None) -> Callable[[Any], None]:
+        """The canvas-click handler of a panel that draws a timeline band, for ``client.scene.on_click()``
+        (plain click only: shift-click is the Annotate corner move): a click on the band goes to the frame
+        under it (``frame_at``: canvas point -> frame, None off the band), a click elsewhere is ``elsewhere``'s;
+        nothing while another panel's image is on the canvas (the live stream)."""
+
+        def on_click(ev: Any) -> None:
+            if self.canvas_owner is not None:
+                return
+            t0 = time.perf_counter()
+            uv = tuple(ev.screen_pos)
+            frame = frame_at(uv)
+            if frame is None:
+                if elsewhere is not None:
+                    elsewhere(uv)
+            elif frame != self.index:
+                self.goto(frame, t0=t0)
+
+        return on_click
+
     def _announce_frame(self) -> None:
         """Publish FRAME_CHANGED from this tab's notifier thread, coalesced (latest cursor wins).
 
