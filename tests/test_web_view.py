@@ -15,62 +15,10 @@ import numpy as np
 import pytest
 
 from app.web import render
-from app.web.context import AppContext, ClientView, ServeConfig
+from app.web.context import ClientView
 from app.web.framecache import enhance_function
-from sessions.frames import Frame, GroundTruth
-from sessions.readers import write_sequence
-from sessions.store import Store
+from tests.web_view_fixtures import H, N, OCCLUDED, W, Client, depth_image, panels, view, wait  # noqa: F401 - fixtures
 from tracker.types import BoxXYWH
-
-N, W, H = 10, 320, 240  # wide enough that the "unlabelled" banner stays on the colour half
-
-
-OCCLUDED = (7, 8)  # frames where something at 0.3 m covers the top-left box region
-
-
-def _depth(i: int = 0) -> np.ndarray:
-    # A left-to-right ramp over the Kinect range with a hole of no readings: both depth pictures
-    # then differ from column to column, and the hole must stay black in both.
-    d = np.tile(np.linspace(0.6, 4.0, W, dtype=np.float32), (H, 1))
-    d[200:220, 100:140] = 0.0
-    if i in OCCLUDED:
-        d[5:35, 5:35] = 0.3
-    return d
-
-
-class _Scene:
-    def __init__(self) -> None:
-        self.images: list[np.ndarray] = []
-
-    def set_background_image(self, image: np.ndarray, **_kwargs) -> None:
-        self.images.append(image.copy())
-
-
-class _Client:
-    client_id = 7
-
-    def __init__(self) -> None:
-        self.scene = _Scene()
-        self.notes: list[tuple] = []
-
-    def add_notification(self, *args, **kwargs):
-        self.notes.append(args)
-        return SimpleNamespace(remove=lambda: None)  # the handle a progress notification updates
-
-
-@pytest.fixture()
-def view(tmp_path):
-    img = np.full((H, W, 3), 90, np.uint8)
-    frames = (Frame(i, img, _depth(i), i / 30.0, GroundTruth.box(10, 10, 20, 20)) for i in range(N))
-    seq = write_sequence(tmp_path / "seq", "seq", 30.0, frames, colour_ext=".png")
-    store = Store(tmp_path / "home")
-    store.create_session("v", seq)  # unlabelled: the test draws its own keyframes
-    ctx = AppContext(ServeConfig(home=tmp_path / "home"), store)
-    ctx.open_session("v")
-    v = ClientView(ctx, _Client())  # type: ignore[arg-type]
-    yield v
-    ctx.close()
-    store.close()
 
 
 def _gt_draw(view: ClientView, index: int) -> render.BoxDraw:
@@ -130,50 +78,6 @@ def test_enhanced_depth_toggle_swaps_the_depth_half_only(view: ClientView) -> No
     np.testing.assert_array_equal(sent[-1], plain)
 
 
-class _SceneWithEvents:
-    """A real viser scene for the panels' mouse bindings; the images still go to the stand-in."""
-
-    def __init__(self, events, images: _Scene) -> None:
-        self._events, self.images = events, images.images
-        self._keep = images
-
-    def set_background_image(self, image, **kwargs) -> None:
-        self._keep.set_background_image(image, **kwargs)
-
-    def __getattr__(self, name):
-        return getattr(self._events, name)
-
-
-@pytest.fixture()
-def panels(view: ClientView):
-    """The player and annotation panels, built on a real viser server's broadcast GUI (no browser)."""
-    import viser
-
-    from app.web.panels import AnnotatePanel, PlayerPanel
-
-    server = viser.ViserServer(port=0, verbose=False)
-    client = view.client
-    client.gui = server.gui
-    client.scene = _SceneWithEvents(server.scene, client.scene)
-    player, annotate = PlayerPanel(view), AnnotatePanel(view)
-    view.panels += [player, annotate]
-    yield view, player, annotate
-    for p in view.panels:
-        p.close()
-    server.stop()
-
-
-def _wait(pred, what: str, timeout_s: float = 10.0):
-    import time
-
-    end = time.monotonic() + timeout_s
-    while not (value := pred()):
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.02)
-    return value
-
-
 @pytest.mark.slow
 def test_saved_indicator_says_not_saved_when_the_store_write_fails(panels, monkeypatch) -> None:
     from sessions.errors import StoreError
@@ -182,21 +86,21 @@ def test_saved_indicator_says_not_saved_when_the_store_write_fails(panels, monke
     store = view.ctx.store
     view.goto(3)
     annotate.xy.value, annotate.wh.value = (10.0, 12.0), (30.0, 20.0)  # as typed in the number fields
-    _wait(lambda: (a := store.get_annotation("v", 3)) is not None and a.box == BoxXYWH(10, 12, 30, 20), "box stored")
-    _wait(lambda: player.saved.content.startswith("**Saved**"), "saved indicator")
+    wait(lambda: (a := store.get_annotation("v", 3)) is not None and a.box == BoxXYWH(10, 12, 30, 20), "box stored")
+    wait(lambda: player.saved.content.startswith("**Saved**"), "saved indicator")
 
     def locked(*_args, **_kwargs):
         raise StoreError("session 'v': database is locked")
 
     monkeypatch.setattr(store, "annotate", locked)
     annotate.xy.value = (40.0, 12.0)
-    _wait(lambda: player.saved.content.startswith("**NOT SAVED**"), "not-saved indicator")
+    wait(lambda: player.saved.content.startswith("**NOT SAVED**"), "not-saved indicator")
     assert "database is locked" in player.saved.content
-    _wait(lambda: any("Box not saved" in n[0] for n in view.client.notes), "the error notification")
+    wait(lambda: any("Box not saved" in n[0] for n in view.client.notes), "the error notification")
     assert store.get_annotation("v", 3).box.x == 10  # nothing was written
     monkeypatch.undo()
     annotate.xy.value = (41.0, 12.0)
-    _wait(lambda: player.saved.content.startswith("**Saved**"), "saved again once the store takes the write")
+    wait(lambda: player.saved.content.startswith("**Saved**"), "saved again once the store takes the write")
     assert store.get_annotation("v", 3).box.x == 41
 
 
@@ -387,7 +291,7 @@ def test_a_viewer_gets_no_editing_panel_and_its_forged_edits_are_refused(view) -
     ctx.client_is_viewer = lambda _client: True  # what app.tuning.access installs for a viewer's token
     server = viser.ViserServer(port=0, verbose=False)
     try:
-        client = _Client()
+        client = Client()
         client.gui = server.gui
         viewer = ClientView(ctx, client)  # type: ignore[arg-type]
         assert viewer.is_viewer and not view.is_viewer  # fixed when the tab is made
@@ -440,7 +344,7 @@ def test_a_viewers_annotate_tab_shows_the_frame_it_follows(view) -> None:
     view.ctx.client_is_viewer = lambda _client: True
     server = viser.ViserServer(port=0, verbose=False)
     try:
-        client = _Client()
+        client = Client()
         client.gui = server.gui
         viewer = ClientView(view.ctx, client)  # type: ignore[arg-type]
         notice = PanelSpec("player", "Annotate", 0, PlayerPanel).build(viewer)
@@ -487,9 +391,9 @@ def test_the_feedback_tab_has_each_measures_sliders_beside_its_plot_and_a_frame_
 
     panel_events(view)  # what the server does for each tab: FRAME_CHANGED reaches the panels
     view.goto(6)
-    _wait(lambda: marker_at() == 6, "the d_CD plot's marker at frame 6")
+    wait(lambda: marker_at() == 6, "the d_CD plot's marker at frame 6")
     view.goto(N - 1)  # the last frame's bar spans it and its left neighbour
-    _wait(lambda: marker_at() == N - 2, "the marker at the last frame")
+    wait(lambda: marker_at() == N - 2, "the marker at the last frame")
     assert all((np.asarray(p.data[-1]) > 0).sum() == 2 for p in feedback.plots)
 
 
@@ -582,190 +486,17 @@ def test_propagation_shows_frames_done_and_cancel_keeps_the_proposals_so_far(pan
             seen.append((panel.progress.visible, panel.stop.visible, panel.progress.value, panel.progress_md.content))
             if p.index == 4:
                 gate.set()  # the test presses Cancel here
-                _wait(lambda: panel._cancel.is_set(), "the Cancel click")
+                wait(lambda: panel._cancel.is_set(), "the Cancel click")
         return real(*args, on_proposal=each, **kwargs)
 
     monkeypatch.setattr(prop, "propagate", slow)
     view.goto(0)
     panel.start()
-    _wait(gate.is_set, "the propagation at frame 4")
+    wait(gate.is_set, "the propagation at frame 4")
     _click(panel.stop, view)
-    _wait(lambda: panel.result is not None and not panel.progress.visible, "the propagation to stop")
+    wait(lambda: panel.result is not None and not panel.progress.visible, "the propagation to stop")
     assert [s[:2] for s in seen] == [(True, True)] * 4
     assert [s[2] for s in seen] == pytest.approx([100.0 * k / (N - 1) for k in range(1, 5)])
     assert f"**4 / {N - 1}** frames (frame 4)" in seen[-1][3]
     assert [p.index for p in panel.result.proposals] == [1, 2, 3, 4] and panel.result.cancelled
     assert "4** proposals" in panel.info.content and not panel.run.disabled and not panel.stop.visible
-
-
-def test_depth_readout_follows_the_hovering_pointer_through_the_zoom_region(panels) -> None:
-    # Issue #19: the depth in metres under the hovering pointer (not only a click), at the frame pixel
-    # the tab shows there, so a wheel-zoomed view reads the pixel magnified under the pointer.
-    from app.web.timeline_panel import DEPTH_IDLE, TimelinePanel
-
-    view, player, _ = panels
-    timeline = TimelinePanel(view)
-    view.panels.append(timeline)
-    view.set_canvas(1400.0, 700.0)
-    view.goto(2)
-    _wait(lambda: view.view is not None, "the first image")
-    ramp = _depth(2)[0]  # columns 0.6 … 4.0 m, the same on every row outside the hole
-
-    def reading() -> tuple[int, int, float]:
-        m = re.fullmatch(r"Depth at \((\d+), (\d+)\): \*\*(\d+\.\d{3}) m\*\*", timeline.depth.content)
-        assert m, timeline.depth.content
-        return int(m[1]), int(m[2]), float(m[3])
-
-    u, v = 0.3, 0.45  # on the colour half
-    x, y, half = render.canvas_to_frame(u, v, view.view, view.letterbox)
-    assert half == 0
-    player.pointer.handle(f"move {u} {v} #1")  # as the page script sends a hover
-    rx, ry, d = reading()
-    assert (rx, ry) == (int(x), int(y)) and d == pytest.approx(ramp[int(x)], abs=0.002)
-    player.pointer.handle("wheel 0.3 0.45 -300;move 0.1 0.5 #2")  # zoomed in, then hovered elsewhere
-    zx, zy, half = render.canvas_to_frame(0.1, 0.5, view.view, view.letterbox)
-    assert view.free_view is not None and half == 0
-    rx, ry, d = reading()
-    assert (rx, ry) == (int(zx), int(zy)) and d == pytest.approx(ramp[int(zx)], abs=0.002)
-    full_x, _, _ = render.canvas_to_frame(0.1, 0.5, render.View.full(W, H), view.letterbox)
-    assert abs(zx - full_x) > 5  # the zoom region's pixel, not the whole frame's at that canvas point
-    player.pointer.handle("out #4")  # the pointer left the canvas
-    assert timeline.depth.content == DEPTH_IDLE
-    view.canvas_owner = "Live"  # the canvas shows the live stream: hover, wheel and pan are not about the frames
-    player.pointer.handle("move 0.3 0.45;wheel 0.3 0.45 -300 #5")
-    assert timeline.depth.content == DEPTH_IDLE and view.free_view is not None
-    region = view.free_view.region
-    player.pointer.handle("wheel 0.3 0.45 -300;pan 0.05 0 #6")
-    assert view.free_view.region == region
-
-
-def test_hover_is_coalesced_one_call_at_a_time_latest_position_last() -> None:
-    # viser runs the channel's callbacks on its thread pool: hovers arriving while a readout runs must
-    # not occupy more threads (the hotkeys' callbacks share that pool); the newest position always lands.
-    import time as _time
-
-    from app.web import pointer
-
-    seen: list[tuple[float, float] | None] = []
-    busy = threading.Semaphore(1)
-    overlapped: list[bool] = []
-
-    def on_hover(uv) -> None:
-        if not busy.acquire(blocking=False):
-            overlapped.append(True)
-            return
-        try:
-            _time.sleep(0.01)
-            seen.append(uv)
-        finally:
-            busy.release()
-
-    class _Gui:
-        def add_text(self, *_a, **_k):
-            return SimpleNamespace(on_update=lambda fn: fn, value="", remove=lambda: None)
-
-        def add_html(self, *_a, **_k):
-            return SimpleNamespace(remove=lambda: None)
-
-    ch = pointer.PointerChannel(_Gui(), on_wheel=lambda *a: None, on_pan=lambda *a: None, on_error=print,
-                                on_hover=on_hover)
-    threads = [threading.Thread(target=ch.handle, args=(f"move 0.{i:02d} 0.5 #{i}",)) for i in range(1, 41)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    ch.handle("move 0.99 0.5 #99")
-    assert not overlapped
-    assert seen[-1] == (0.99, 0.5) and len(seen) < 41  # coalesced: fewer readouts than messages
-
-
-def test_presenter_mode_viewers_show_the_presenters_zoom_and_pan(panels) -> None:
-    # Issue #19: in presenter mode the viewers follow the presenter's wheel zoom, pan, M zoom and R,
-    # not only the frame; without presenter mode another tab's zoom is its own.
-    from app.tuning.access import follow_presenters
-
-    view, player, _ = panels
-    ctx = view.ctx.server
-    ctx.client_is_viewer = lambda client: client.client_id == 8
-    viewer_client = _Client()
-    viewer_client.client_id = 8
-    viewer_client.gui = view.client.gui
-    viewer_client.scene = _SceneWithEvents(view.client.scene._events, viewer_client.scene)  # noqa: SLF001
-    viewer = ClientView(ctx, viewer_client)  # type: ignore[arg-type]
-    assert viewer.is_viewer and not view.is_viewer
-    from app.web.context import ViewerNotice
-
-    notice = ViewerNotice(viewer, "player")  # what a viewer's Annotate tab has in place of the player
-    viewer.panels.append(notice)
-    ctx.views.update({7: view, 8: viewer})
-    follow_presenters(ctx)
-    ctx.presenter_mode = True
-    for v in (view, viewer):
-        v.set_canvas(1400.0, 700.0)
-    view.goto(2)
-    _wait(lambda: viewer.index == 2 and viewer.view is not None, "the viewer to follow to frame 2")
-    ctx.presenter_mode = False
-    player.pointer.handle("wheel 0.3 0.45 -200 #1")
-    assert view.free_view is not None and viewer.free_view is None  # not presenting: the tab's own zoom
-    player.whole_frame()
-    ctx.presenter_mode = True
-    player.pointer.handle("wheel 0.3 0.45 -200 #2")
-    assert viewer.free_view == view.free_view is not None
-    assert viewer.view == view.view  # what the viewer's last image was drawn with: the presenter's region
-    zoom_line = player.status.content.split("  \n")[-1]
-    assert zoom_line.startswith("Zoom: x ") and notice.where.content.endswith(zoom_line)  # and it says so
-    player.pointer.handle("pan -0.05 0.0 #3")
-    assert viewer.view == view.view and viewer.view.region[0] > 0
-    player.zoom.value = True  # M
-    assert viewer.zoom and viewer.free_view is None and viewer.view == view.view
-    player.whole_frame()  # R
-    assert viewer.view == view.view == render.View.full(W, H)
-    assert "Zoom" not in notice.where.content
-    # The viewer's depth readout follows its own pointer too (its tab has no player: the timeline has the channel).
-    from app.web.timeline_panel import TimelinePanel
-
-    timeline = TimelinePanel(viewer)
-    viewer.panels.append(timeline)
-    assert timeline.pointer is not None
-    timeline.pointer.handle("move 0.3 0.45 #1")
-    assert timeline.depth.content.startswith("Depth at (")
-    timeline.pointer.handle("wheel 0.3 0.45 -300 #2")  # a viewer's wheel changes nothing: it follows
-    assert viewer.free_view is None
-    sent = len(viewer_client.scene.images)
-    player.pointer.handle("pan 0.1 0.1 #4")  # nothing to pan on the whole frame: no re-send to viewers
-    assert len(viewer_client.scene.images) == sent
-
-
-def test_wheel_zoom_at_the_pointer_pan_and_whole_frame_in_a_tab(panels) -> None:
-    # Issue #19 zoom/pan, server side: the page script's messages (app.web.pointer) zoom the tab's
-    # view about the frame point under the pointer, pan it, and R / the button bring the frame back.
-    view, player, _ = panels
-    view.set_canvas(1400.0, 700.0)
-    view.goto(2)
-    _wait(lambda: view.view is not None, "the first image")
-
-    def under(u: float, v: float) -> tuple[float, float]:
-        x, y, half = render.canvas_to_frame(u, v, view.view, view.letterbox)
-        assert half in (0, 1)
-        return x, y
-
-    u, v = 0.3, 0.45
-    x, y = under(u, v)
-    player.pointer.handle("wheel 0.3 0.45 -200 1")  # as the page script sends it: two notches in
-    assert view.free_view is not None and view.view == view.free_view
-    assert view.view.region[2] == pytest.approx(W / 1.2**2, abs=1)
-    assert under(u, v) == pytest.approx((x, y), abs=1.0)
-    assert "Zoom: x " in player.status.content and not player.reset_view.disabled
-    before = view.view.region
-    player.pointer.handle("pan -0.05 0.0 2")  # dragged left: the frame follows, the region moves right
-    assert view.view.region[0] > before[0] and view.view.region[1] == before[1]
-    player.zoom.value = True  # M takes over from the wheel's region...
-    assert view.free_view is None and view.zoom
-    player.wheel(u, v, -100)  # ...and the wheel from M's
-    assert view.free_view is not None and not player.zoom.value and not view.zoom
-    player.whole_frame()
-    assert view.free_view is None and view.view == render.View.full(W, H) and player.reset_view.disabled
-    player.pan(0.1, 0.1)  # nothing to pan on the whole frame
-    assert view.free_view is None
-    with pytest.raises(ValueError, match="unknown kind"):
-        player.pointer.handle("spin 1 2 3")
