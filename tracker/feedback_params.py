@@ -140,6 +140,12 @@ class FeedbackParams:
         doc="Largest Bhattacharyya distance to the pre-loss profile model that counts as the target's depth "
         "being back.",
     )
+    recover_first_model: bool = param(
+        True, group="lost",
+        doc="Beyond the paper, with recover_depth_min_score: the classifier learnt on the first frame also votes; a "
+        "depth-profile match counts where either model scores the floor × its reference (an occluder learnt by "
+        "the running classifier before the loss cannot veto the target).",
+    )
     recover_depth_min_score: float = param(
         0.5, unit="", lo=-100.0, hi=1.0, step=0.05, symbol="", group="lost",
         doc="With recover_by_depth: a depth-profile match counts only where CT's frozen classifier scores at "
@@ -185,10 +191,35 @@ class FeedbackParams:
         doc="Beyond the paper: VR-V depth_gate_m in front of the target's depth is on an occluder: reset it "
         "to CT, or fail if CT's box lost the target too.",
     )
+    vrv_surface_farther: bool = param(
+        True, group="fusion",
+        doc="Beyond the paper, with vrv_surface_check: VR-V depth_gate_m behind the target's depth (on the background, "
+        "as when the target leaves the view) fails too unless coast_fill_min of CT's box is at the target's depth.",
+    )
     vrv_surface_fill: float = param(
         0.5, unit="", lo=0.0, hi=1.0, step=0.05, symbol="", group="fusion",
         doc="Fraction of CT's box at the target's depth needed to keep it as the target when VR-V jumps "
         "surfaces.",
+    )
+    occluder_veto: bool = param(
+        True, group="fusion",
+        doc="Beyond the paper: an update row whose box holds occluder_fill readings in front of the target's surface "
+        "(tracker.occluder) learns nothing: no classifier update, no depth or profile model step.",
+    )
+    occluder_fill: float = param(
+        0.1, unit="", lo=0.0, hi=1.0, step=0.01, symbol="", group="fusion",
+        doc="With occluder_veto: the fraction of the box's readings in front of the target's surface from which the "
+        "frame counts as occluded. Smaller: learns less of a creeping occluder, and fewer frames.",
+    )
+    occluder_gap_sigmas: float = param(
+        4.0, unit="σ", lo=0.0, hi=100.0, step=0.5, symbol="", group="fusion",
+        doc="With occluder_veto: a reading this many of the target surface's depth spread at frame 0 (robust σ) in "
+        "front of its surface is another surface. Larger: a thicker or tilted target is not taken for an occluder.",
+    )
+    occluder_gap_min_m: float = param(
+        0.03, unit="m", lo=0.0, hi=1.0, step=0.005, symbol="", group="fusion",
+        doc="With occluder_veto: the smallest such gap, for a target whose frame-0 spread is below the noise it "
+        "will have later (it moves away, the light changes).",
     )
     ct_reset_frames: int = param(
         5, unit="frames", lo=0, hi=1000, step=1, symbol="", group="fusion",

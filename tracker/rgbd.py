@@ -46,6 +46,13 @@ docs in :class:`tracker.feedback.FeedbackParams` say what each does):
   classifier happens to score well is not the target), and a depth-profile match only where the
   classifier does not contradict it (a surface a few cm from the target's depth — a distractor, a holder —
   has its profile; only appearance tells them apart).
+* **An occluder is not learnt** (``occluder_veto``, :mod:`tracker.occluder`): an update row whose box holds a
+  surface in front of the target's own (by more than its frame-0 depth spread, not the 0.3 m gate) learns nothing,
+  so a board creeping over the target, or a book laid on it, never enters the classifier or the depth models.
+* **The target left the view** (``vrv_surface_farther``): VR-V on the background behind the target, and CT's box
+  nearly empty of the target's depth, is a failure (an exit through an edge otherwise keeps reporting the edge).
+* **Two appearance models vote** (``recover_first_model``, :mod:`tracker.recovery`): the first frame's classifier
+  can vouch for a depth-profile match the running one, contaminated before the loss, would veto.
 * **What a lost frame reports** (``coast_frames``, ``report_recovering``,
   :class:`tracker.feedback.Report`): the last well-tracked box while the target's depth is still in
   it, and the tentative box while recovering; only confirmation re-initialises the trackers.
@@ -80,8 +87,10 @@ from tracker.feedback import (
     decide,
     holding,
 )
+from tracker.occluder import nearer_fraction, occluder_gap_m, surface_spread
 from tracker.params import param, validate
 from tracker.registry import TrackerSpec, register
+from tracker.recovery import looks_like_target, model_of, score_at, using
 from tracker.rgbd_state import START, XY, Applied, FusionState, Measured, dist, ema, feedback_record
 from tracker.target_depth import box_readings, target_depth_hist
 from tracker.types import BoxXYWH, StepResult, Tracker
@@ -145,9 +154,12 @@ class RGBDTracker(Tracker):
         self._state = FusionState(
             machine=MachineState(), actions=START, prev_row=None, prev_vrv_xy=box.centre,
             last_good_xy=box.centre, ct_far_streak=0,
-            ref_score=self._score_at(GreyFrame(colour_bgr, self.params.ct_kalman.ct.grey), box),
+            ref_score=score_at(self.ct.core, GreyFrame(colour_bgr, self.params.ct_kalman.ct.grey), box),
             ref_hist=ref_hist, good_hist=good_hist, depth0=z, depth_smooth=z, depth_at_loss=z, scale=1.0,
         )
+        gap = occluder_gap_m(surface_spread(depth_m, box, z, fb), fb)
+        self._state = replace(self._state, first_model=model_of(self.ct.core), first_ref_score=self._state.ref_score,
+                              occluder_gap_m=gap)
         return StepResult(box)
 
     def step(self, colour_bgr: np.ndarray, depth_m: np.ndarray | None) -> StepResult:
@@ -187,7 +199,9 @@ class RGBDTracker(Tracker):
             vdet = dataclasses.replace(vdet, position_xy=ct_meas, target_depth_m=s.depth_smooth)
         # The target's depth histogram where CT found it (before the correction moves the box).
         hist = td.s_hist_hist(depth_m, self._box_at(ct_meas), s.depth_smooth, fb)
-        depth_back = self._depth_back_at(s, grey, depth_m, [ct_meas, vdet.position_xy, *dense_xys]) if testing else None
+        first_xys = self._first_model_finds(s, grey, dense_xys)
+        places = [ct_meas, vdet.position_xy, *dense_xys, *first_xys]
+        depth_back = self._depth_back_at(s, grey, depth_m, places) if testing else None
         evidence = self._evidence(
             s, ct_meas, score, vdet, hist,
             # surface False: neither tracker is on the target's surface, an occluder has taken both boxes.
@@ -232,17 +246,33 @@ class RGBDTracker(Tracker):
                 ct_meas, score = at_dense, at_dense_score
         return ct_meas, score
 
+    def _first_model_finds(self, s: FusionState, grey: Grey, dense_xys: list[XY]) -> list[XY]:
+        """``recover_first_model``: where the first frame's classifier finds the target around each densest
+        target-depth box — more places for the depth recovery test, where the running classifier, contaminated
+        before the loss, would not look. CT's own detection and score are left as they are."""
+        if not self.params.feedback.recover_first_model or s.first_model is None:
+            return []
+        with using(self.ct.core, s.first_model):
+            return [self._search_around(grey, xy)[0] for xy in dense_xys]
+
     def _surface_check(self, depth_m: np.ndarray, ct_meas: XY, vdet: VRVDetail, z: float | None) -> bool | None:
         """``vrv_surface_check``: None unless VR-V's target depth is ``depth_gate_m`` or more *in front
         of* the smoothed target depth — VR-V is on an occluder. Then: does CT's box still hold the
         target's surface (at least ``vrv_surface_fill`` of its readings within the gate)?
 
-        Only nearer surfaces: VR-V's depth is the median of its box, and on a large box with much
-        background behind the target it flips to the background's depth while VR-V is on the target."""
+        With ``vrv_surface_farther`` also ``depth_gate_m`` or more *behind* it — VR-V is on the background —
+        with the lower bar ``coast_fill_min``: VR-V's depth is the median of its box, and on a large box with
+        much background behind the target it flips to the background's depth while VR-V is on the target."""
         fb = self.params.feedback
-        if vdet.position_xy is None or not td.nearer_than_target(vdet.target_depth_m, z, fb):
+        if vdet.position_xy is None:
             return None
-        return td.fill(depth_m, self._box_at(ct_meas), z, fb) >= fb.vrv_surface_fill
+        if td.nearer_than_target(vdet.target_depth_m, z, fb):
+            return td.fill(depth_m, self._box_at(ct_meas), z, fb) >= fb.vrv_surface_fill
+        # Behind the target: on a large box VR-V's median may be the background while it is on the target, so CT's
+        # box fails only when the target's surface is nearly gone from it (the target left the view).
+        if fb.vrv_surface_farther and td.nearer_than_target(z, vdet.target_depth_m, fb):
+            return td.fill(depth_m, self._box_at(ct_meas), z, fb) >= fb.coast_fill_min
+        return None
 
     def _depth_back_at(self, s: FusionState, grey: Grey, depth_m: np.ndarray, places: list[XY | None]) -> XY | None:
         """While lost (``recover_by_depth``): of ``places`` (CT's detection, VR-V's position, the densest
@@ -261,18 +291,9 @@ class RGBDTracker(Tracker):
             if h is None:
                 continue
             d = td.bhattacharyya(s.good_hist, h)
-            if d < best_d and self._looks_like_target(s, grey, box):
+            if d < best_d and looks_like_target(self.ct.core, s, grey, box, fb):
                 best, best_d = xy, d
         return best
-
-    def _looks_like_target(self, s: FusionState, grey: Grey, box: BoxXYWH) -> bool:
-        """``recover_depth_min_score``: the frozen classifier's response at ``box`` is at least that × its
-        reference. A surface a few centimetres from the target's depth (a distractor beside or behind
-        it) has the target's depth profile; only appearance tells them apart."""
-        floor = self.params.feedback.recover_depth_min_score
-        if floor <= _MIN_SCORE_OFF or s.ref_score is None or s.ref_score <= 0:
-            return True
-        return self._score_at(grey, box) >= floor * s.ref_score
 
     def _evidence(
         self, s: FusionState, ct_meas: XY, score: float, vdet: VRVDetail, hist: np.ndarray | None,
@@ -336,7 +357,7 @@ class RGBDTracker(Tracker):
         self.ct.reset_kalman(box.centre)
         self.ct.core.relearn(m.grey, box)
         # A relearnt classifier scores on its first-frame scale again: restart the reference as init does.
-        ref_score = self._score_at(m.grey, box)
+        ref_score = score_at(self.ct.core, m.grey, box)
         self.vrv.reset(box.centre)
         return (replace(s, ref_score=ref_score, last_good_xy=box.centre),
                 replace(a, box=box, vrv_reset=True, vrv_next=box.centre))
@@ -351,12 +372,20 @@ class RGBDTracker(Tracker):
         if fb.fuse_vrv and d.actions.update_classifier and vrv_xy is not None and steady_depth:
             ct_xy = self.ct.fuse_measurement(vrv_xy, self.params.ct_kalman.kalman.alpha * fb.fuse_vrv_alpha)
             a = replace(a, ct_xy=ct_xy, box=self._box_at(ct_xy))
-        if d.actions.update_classifier and m.vrv_rejected_xy is None:
+        if d.actions.update_classifier and m.vrv_rejected_xy is None and not self._occluded(s, depth_m, a.box):
             s, a = self._learn(s, m, d, depth_m, a)
         if d.actions.reset_vrv:
             self.vrv.reset(a.ct_xy)
             a = replace(a, vrv_reset=True, vrv_next=a.ct_xy)
         return self._correct_ct_drift(s, m, d, a)
+
+    def _occluded(self, s: FusionState, depth_m: np.ndarray, box: BoxXYWH) -> bool:
+        """``occluder_veto``: a surface in front of the target's covers ``occluder_fill`` of the box
+        (:mod:`tracker.occluder`); learning this frame would learn the occluder."""
+        fb = self.params.feedback
+        if not fb.occluder_veto:
+            return False
+        return nearer_fraction(depth_m, box, s.depth_smooth, s.occluder_gap_m, fb) >= fb.occluder_fill
 
     def _learn(
         self, s: FusionState, m: Measured, d: Decision, depth_m: np.ndarray, a: Applied,
@@ -391,7 +420,7 @@ class RGBDTracker(Tracker):
             box = self._box_at(vrv_xy)
             self.ct.reset_kalman(box.centre)
             self.ct.core.relearn(m.grey, box)
-            return (replace(s, ref_score=self._score_at(m.grey, box), ct_far_streak=0),
+            return (replace(s, ref_score=score_at(self.ct.core, m.grey, box), ct_far_streak=0),
                     replace(a, box=box, ct_reset=True))
         return replace(s, ct_far_streak=streak), a
 
@@ -454,10 +483,6 @@ class RGBDTracker(Tracker):
         w, h = self.ct.core.box_size
         return BoxXYWH.from_centre(xy[0], xy[1], float(w), float(h)).clipped_to(self._frame_w, self._frame_h)
 
-    def _score_at(self, grey: Grey, box: BoxXYWH) -> float:
-        """CT's classifier response at ``box`` (its top-left, rounded)."""
-        return self.ct.core.detect(grey, np.array([[int(round(box.x)), int(round(box.y))]]))[1]
-
     def _search_around(self, grey: Grey, xy: XY) -> tuple[XY, float]:
         """CT's classifier over γ0 around ``xy`` (VR-V's position, a depth candidate): best centre and score."""
         kp = self.params.ct_kalman
@@ -470,7 +495,6 @@ class RGBDTracker(Tracker):
 
 
 _MIN_SIDE_PX = 5.0  # CT's smallest feature layout (CompressiveTracker.resize)
-_MIN_SCORE_OFF = -100.0  # recover_depth_min_score at the bottom of its range: depth alone
 
 _PAPER = RGBDParams(
     ct_kalman=CTKalmanParams(
@@ -489,6 +513,9 @@ _PAPER = RGBDParams(
         recover_depth_search=False,
         recover_score_at_depth=False,
         recover_depth_min_score=-100.0,
+        recover_first_model=False,
+        vrv_surface_farther=False,
+        occluder_veto=False,
         score_failure=False,
         search_at_vrv=False,
         ct_reset_frames=0,

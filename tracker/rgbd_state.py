@@ -19,9 +19,11 @@ from tracker.feedback import Actions, Decision, Evidence, FeedbackRecord, Machin
 from tracker.types import BoxXYWH
 from tracker.vrv import VRVDetail
 
-__all__ = ["START", "XY", "Applied", "FusionState", "Measured", "dist", "ema", "feedback_record"]
+__all__ = ["START", "XY", "Applied", "Model", "FusionState", "Measured", "dist", "ema", "feedback_record"]
 
 XY = tuple[float, float]
+Model = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""CT's naive-Bayes model: μ and σ of the target class, then of the background class."""
 
 # Before the first decision: Table 1's row 1 (base radius and noise, update, report).
 START = Actions(radius_factor=1.0, candidates_factor=1.0, alpha_factor=1.0, beta_factor=1.0,
@@ -55,6 +57,13 @@ class FusionState:
     depth_at_loss: float | None
     scale: float
     """Box size / the initial box size, as last applied."""
+    occluder_gap_m: float = 0.0
+    """How far in front of the target's surface a reading is another surface (``occluder_veto``), from frame 0."""
+    first_model: Model | None = None
+    """CT's classifier (μ+, σ+, μ−, σ−) as learnt on the first frame: never updated, so nothing that covered the
+    target later is in it (``recover_first_model``)."""
+    first_ref_score: float | None = None
+    """The first-frame classifier's response at the initial box: ``first_model``'s reference."""
 
 
 @dataclass(frozen=True, eq=False)
