@@ -236,7 +236,10 @@ def test_vrv_on_an_occluder_is_reset_while_cts_box_still_holds_the_target(glove1
     def absent_while_visible(recs) -> int:
         return sum(recs[i].box_xywh is None for i in visible)
 
-    assert absent_while_visible(records) < absent_while_visible(run(_with_feedback(vrv_surface_check=False)))
+    # Without the check rgbd fails here; the first frame's classifier (recover_first_model) then re-acquires the
+    # glove within the coast, which hides the loss from this count (0 frames either way), so it is off for both.
+    without = _with_feedback(vrv_surface_check=False, recover_first_model=False)
+    assert absent_while_visible(records) < absent_while_visible(run(without))
 
 
 def _decisions(records) -> list[tuple]:
