@@ -211,12 +211,7 @@ class FeedbackPanel(Panel):
     # -- the band -------------------------------------------------------------------------------------
     def frame_at_click(self, uv: tuple[float, float]) -> int | None:
         """The frame under a canvas click on the band (None off the band or with no band shown)."""
-        v = self.view
-        n = self.state.n_frames
-        if not v.band_shown or v.view is None or v.letterbox is None or n == 0:
-            return None
-        f = render.canvas_to_band(uv[0], uv[1], v.view, v.letterbox)
-        return None if f is None else fv.frame_at(f, n)
+        return self.view.frame_on_band(uv, self.state.n_frames)
 
     def band(self, view: ClientView, index: int, width: int) -> np.ndarray | None:
         """The timeline band for the canvas (``ClientView.band``), or None before any feedback run.

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from app.web import render
 from tracker import feedback as fbk
 from tracker.feedback import ALL_CELLS, POLICY, Cell, FeedbackParams, FeedbackRecord, Mode, Report, RowSource, TableRow
 from tracker.types import FrameRecord
@@ -363,11 +364,8 @@ def draw_cursor(img: np.ndarray, cursor: int, n: int, colour: tuple[int, int, in
         cv2.rectangle(img, (span[0] - 1, 0), (span[1] + 1, img.shape[0] - 1), colour, 2)
 
 
-def frame_at(u: float, n: int) -> int:
-    """The frame under a click at horizontal position ``u`` in [0, 1] across the strip."""
-    if n <= 0:
-        raise ValueError("frame_at: empty sequence")
-    return int(min(max(math.floor(u * n), 0), n - 1))
+#: The frame under a click at horizontal position ``u`` in [0, 1] across the strip (the band's rule).
+frame_at = render.band_frame
 
 
 def legend_html() -> str:

@@ -20,6 +20,7 @@ to colour, which every reader delivers).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -159,6 +160,14 @@ def canvas_to_band(u: float, v: float, view: View, box: Letterbox) -> float | No
     if not (top <= cy < top + BAND_H and 0 <= cx < 2 * hw):
         return None
     return cx / (2 * hw)
+
+
+def band_frame(u: float, n: int) -> int:
+    """The frame under horizontal position ``u`` (0..1) across a band of ``n`` frames, clamped: the inverse
+    of drawing column x of a band ``width`` wide with frame floor(x * n / width)."""
+    if n <= 0:
+        raise ValueError("band_frame: empty sequence")
+    return int(min(max(math.floor(u * n), 0), n - 1))
 
 
 def rect_touches_band(uv_min: tuple[float, float], uv_max: tuple[float, float], view: View, box: Letterbox) -> bool:

@@ -246,14 +246,7 @@ class TimelinePanel(Panel):
         return out
 
     def frame_at_click(self, uv: tuple[float, float]) -> int | None:
-        v = self.view
-        if not v.band_shown or v.view is None or v.letterbox is None:
-            return None
-        u = render.canvas_to_band(uv[0], uv[1], v.view, v.letterbox)
-        n = v.ctx.n_frames
-        if u is None or n == 0:
-            return None
-        return int(min(max(math.floor(u * n), 0), n - 1))
+        return self.view.frame_on_band(uv, self.view.ctx.n_frames)
 
     def read_depth(self, uv: tuple[float, float]) -> None:
         """The depth under a canvas point on the colour or the depth half (the same pixel of the frame),

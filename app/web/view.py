@@ -124,6 +124,14 @@ class ClientView:
         self.request_redraw(t0=t0 if t0 is not None else time.perf_counter(), playback=playback)
         self._announce_frame()
 
+    def frame_on_band(self, uv: tuple[float, float], n: int) -> int | None:
+        """The frame under canvas point ``uv`` on the timeline band of ``n`` frames the tab shows (None off
+        the band, with no band shown or no frames)."""
+        if not self.band_shown or self.view is None or self.letterbox is None or n == 0:
+            return None
+        u = render.canvas_to_band(uv[0], uv[1], self.view, self.letterbox)
+        return None if u is None else render.band_frame(u, n)
+
     def band_click(self, frame_at: Callable[[tuple[float, float]], int | None],
                    elsewhere: Callable[[tuple[float, float]], None] | None = None) -> Callable[[Any], None]:
         """The canvas-click handler of a panel that draws a timeline band, for ``client.scene.on_click()``
