@@ -272,6 +272,7 @@ def test_the_process_noise_is_filterpys_white_noise_matrix(dt: float, q: float) 
     assert np.array_equal(process_noise(KalmanParams(dt=dt, q=q)), want)
 
 
+@pytest.mark.slow  # 8 s: 2 trackers × several seeds over a real OTB sequence
 @pytest.mark.shared_data
 def test_ct_kalman_at_least_matches_ct_on_real_crossing() -> None:
     """OTB Crossing, where the paper's search lost to plain CT (10-seed SR 54.5 % against 83.2 %):
