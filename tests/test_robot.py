@@ -172,9 +172,9 @@ def test_robot_demo_runs_end_to_end(demos: dict[int, tuple[dict, Path]], seed: i
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
-@pytest.mark.xfail(strict=True, reason="rgbd keeps 'tracking' on the book that hides the object and follows it away "
-                                       "(measured; rgbd's robustness is issue #22): tracking p95 62-96 cm on seeds 0 "
-                                       "and 1, never re-acquired")
+@pytest.mark.xfail(strict=True, reason="seed 1: rgbd keeps 'tracking' on the book that hides the object and follows "
+                                       "it away (tracking p95 97 cm, never re-acquired); seed 0: tracks through it "
+                                       "but re-acquires 16 frames after it lifts (target 15); issue #22")
 def test_robot_demo_meets_the_papers_targets(demos: dict[int, tuple[dict, Path]], seed: int) -> None:
     figures, _ = demos[seed]
     assert figures["tracking_deviation_cm"]["p95"] < 5.0
