@@ -217,6 +217,25 @@ def test_local_workers_start_with_the_trackers_kernels_compiled(sequences):
     assert done[0].record is not None
 
 
+def test_each_sequences_jobs_run_on_the_worker_that_decoded_it(sequences):
+    """A table's seeds of one sequence run where that sequence was decoded, not on every worker (Dask alone
+    hands each job to whichever worker is free). Work stealing is off here so that the placement is all
+    that decides; with it on, an idle worker may still take a queued job."""
+    import dask
+
+    params = to_dict(registry.get("ct").default_params())
+    refs = [SequenceRef(p.name, str(p)) for p in sequences]
+    jobs = [Job(ref, "ct", params, seed, keep_frames=False) for ref in refs for seed in range(4)]
+    with dask.config.set({"distributed.scheduler.work-stealing": False}), Engine(workers=2, verbose=False) as eng:
+        records = [d.record for d in eng.stream(jobs)]
+    workers_of: dict[str, set[str]] = {}
+    for r in records:
+        workers_of.setdefault(r.sequence, set()).add(r.worker)
+    assert len(records) == len(jobs)
+    assert all(len(w) == 1 for w in workers_of.values()), workers_of
+    assert len(set.union(*workers_of.values())) == 2  # and both workers had a share
+
+
 def test_an_unreachable_scheduler_is_one_line(sequences, capsys):
     import socket
 

@@ -40,6 +40,7 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
+from app.jobs.placement import Placement
 from app.jobs.work import Job, run_job
 from sessions.errors import DatasetError
 from sessions.records import RunRecord
@@ -107,7 +108,9 @@ class Engine:
         self.label = label
         self.client: Any = None
         self.cluster: Any = None
-        self._futures: dict[Any, tuple[Job, Any, int]] = {}
+        self._futures: dict[Any, tuple[Job, Any, int, str | None]] = {}  # job, tag, attempt, placed on
+        self._queued: list[tuple[Job, Any, int]] = []  # submitted, not yet handed to Dask
+        self._placement = Placement()
         self._pending: Any = None
         self.command = ""  # the command line the records are stamped with (from_args: the CLI's)
 
@@ -176,6 +179,7 @@ class Engine:
             except Exception:  # noqa: BLE001 - closing after a lost scheduler must not mask the real error
                 pass
         self._futures.clear()
+        self._queued.clear()
         for thing in (self.client, self.cluster):
             if thing is not None:
                 try:
@@ -196,19 +200,34 @@ class Engine:
     # ---- jobs ----------------------------------------------------------------------------------
 
     def submit(self, job: Job, tag: Any = None, *, attempt: int = 1) -> None:
-        """Queue ``job``; its :class:`Done` comes out of the running :meth:`stream` (``tag`` with it)."""
+        """Queue ``job``; its :class:`Done` comes out of the running :meth:`stream` (``tag`` with it).
+
+        Jobs are handed to Dask when the stream next looks at it, all queued ones at once, so that a
+        batch is placed together: each sequence on the workers that decoded it (:mod:`app.jobs.placement`)."""
+        self._queued.append((job, tag, attempt))
+
+    def _send_queued(self) -> None:
         from distributed import as_completed
 
-        future = self.client.submit(run_job, job, key=f"ctrack-job-{uuid.uuid4().hex}", pure=False, retries=0)
-        self._futures[future] = (job, tag, attempt)
-        if self._pending is None:
-            self._pending = as_completed([future], loop=self.client.loop)
-        else:
-            self._pending.add(future)
+        if not self._queued:
+            return
+        batch, self._queued = self._queued, []
+        workers = {addr: int(w.get("nthreads", 1) or 1)
+                   for addr, w in self.client.scheduler_info().get("workers", {}).items()}
+        where = self._placement.place([job.sequence.decoded_key for job, _, _ in batch], workers) if workers \
+            else [None] * len(batch)
+        for (job, tag, attempt), worker in zip(batch, where):
+            future = self.client.submit(run_job, job, key=f"ctrack-job-{uuid.uuid4().hex}", pure=False, retries=0,
+                                        workers=None if worker is None else [worker], allow_other_workers=True)
+            self._futures[future] = (job, tag, attempt, worker)
+            if self._pending is None:
+                self._pending = as_completed([future], loop=self.client.loop)
+            else:
+                self._pending.add(future)
 
     @property
     def outstanding(self) -> int:
-        return len(self._futures)
+        return len(self._futures) + len(self._queued)
 
     def stream(self, jobs: Iterable[Job] = (), tag: Any = None, *, desc: str = "jobs") -> Iterator[Done]:
         """Submit ``jobs`` and yield each :class:`Done` as it finishes; jobs :meth:`submit`-ted while
@@ -223,15 +242,18 @@ class Engine:
         ready: collections.deque[Any] = collections.deque()
         try:
             with _ctrl_c_deferred() as pressed:
-                while self._futures:
+                while self._futures or self._queued:
                     while not ready:
+                        self._send_queued()
                         ready.extend(self._pending.next_batch(block=False))
                         if pressed():
                             raise KeyboardInterrupt
                         if not ready:
                             time.sleep(0.01)
                     future = ready.popleft()
-                    job, tag_of, attempt = self._futures.pop(future)
+                    job, tag_of, attempt, worker = self._futures.pop(future)
+                    if worker is not None:
+                        self._placement.finished(worker)
                     done = self._collect(future, job, tag_of, attempt)
                     if done is None:  # resubmitted after a lost worker
                         continue
@@ -248,6 +270,7 @@ class Engine:
             with _ctrl_c_deferred():  # a second Ctrl+C while cancelling must not land inside Dask either
                 self.client.cancel(list(self._futures), force=True)
             self._futures.clear()
+            self._queued.clear()
             raise
         finally:
             self._pending = None

@@ -49,6 +49,12 @@ class SequenceRef:
     def source(self) -> str:
         return SESSION_PREFIX + self.session if self.session else self.path
 
+    @property
+    def decoded_key(self) -> tuple[str, str | None, int | None]:
+        """What a worker's decoded frames are kept under: references with the same key share them (a
+        session's GT is applied on top, so sessions on one folder share its frames)."""
+        return (self.path, self.format, self.frames)
+
     def open(self) -> Sequence:
         return self.with_gt(open_sequence_arg(self.path, format=self.format, frames=self.frames))
 
@@ -120,7 +126,7 @@ class _DecodedSequences:
         self._entries: OrderedDict[tuple, tuple[Sequence, FrameCache]] = OrderedDict()
 
     def get(self, ref: SequenceRef) -> tuple[Sequence, FrameCache]:
-        key = (ref.path, ref.format, ref.frames)
+        key = ref.decoded_key
         with self._lock:
             if key in self._entries:
                 self._entries.move_to_end(key)
