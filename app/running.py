@@ -23,6 +23,7 @@ import numpy as np
 
 from sessions.errors import DatasetError
 from sessions.frames import Sequence
+from sessions.readers._decoded import env_bytes
 from tracker import registry
 from tracker.types import BoxXYWH, FrameRecord, RunStats, run_sequence
 
@@ -84,14 +85,7 @@ def default_cache_bytes() -> int:
 
     A 640×480 RGB-D frame is ~2.1 MB, so 300–600 frame sequences fit whole, while a long Kinect
     recording (1800 frames a minute) cannot take the server's memory."""
-    raw = os.environ.get("CTRACK_FRAME_CACHE_MB", "2048")
-    try:
-        mb = float(raw)
-    except ValueError:
-        raise ValueError(f"CTRACK_FRAME_CACHE_MB: expected a number of megabytes, got {raw!r}") from None
-    if not mb >= 0:
-        raise ValueError(f"CTRACK_FRAME_CACHE_MB: expected >= 0 megabytes, got {raw!r}")
-    return int(mb * 2**20)
+    return env_bytes("CTRACK_FRAME_CACHE_MB", 2048)
 
 
 class DecodedFrames(abc.Sequence):

@@ -72,6 +72,7 @@ def test_bench_json_reports_ratios_to_mil_and_sweeps(capsys, monkeypatch):
     assert ct["ratio_to_baseline"] is None and len(out["load_avg_before"]) == 3
     # The speed probe renders in memory: one decoder thread, so no separate one-thread figure.
     assert out["decode_workers"] == 1 and ct["fps_incl_one_decoder"] is None
+    assert ct["fps_incl_no_cache"] is None  # nor a figure without the disk cache of decoded images
     settings = {s for (t, s) in rows if t == "ct" and s}
     assert settings == {f"search_radius_px={r:g}" for r in SWEEP_RADII} | {f"n_features={m}" for m in SWEEP_FEATURES}
 
@@ -149,15 +150,17 @@ def test_bench_says_what_is_wrong_with_a_baseline_command(tmp_path, capsys):
 def test_bench_on_files_reports_two_decoder_threads_one_and_the_ratio(tmp_path, capsys, monkeypatch):
     from sessions.synthetic.sequence import write_scenario
 
+    monkeypatch.setenv("CTRACK_DECODE_CACHE", str(tmp_path / "decoded"))
     write_scenario("note", tmp_path / "note", seed=0, frames=30)
     monkeypatch.setattr("os.sched_getaffinity", lambda pid: {0, 1})  # as on two cores, whatever runs the test
     assert main(["bench", str(tmp_path / "note"), "--trackers", "ct", "--runs", "1", "--frames", "4", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     (ct,) = out["rows"]
     assert out["decode_workers"] == 2 and ct["fps_incl_one_decoder"] > 0 and ct["fps_incl"] > 0
+    assert ct["fps_incl_no_cache"] > 0 and out["decode_cache"] == str(tmp_path / "decoded")
     assert main(["bench", str(tmp_path / "note"), "--trackers", "ct", "--runs", "1", "--frames", "4"]) == 0
     header, row = capsys.readouterr().out.splitlines()[1:3]
-    assert "1 dec." in header and "dec/no" in header
-    name, setting, excl, incl, one, serial, ratio = row.split()[:7]
-    assert (name, setting) == ("ct", "(default)") and float(one) > 0 and float(serial) > 0
+    assert "1 dec." in header and "no cache" in header and "dec/no" in header
+    name, setting, excl, incl, one, serial, no_cache, ratio = row.split()[:8]
+    assert (name, setting) == ("ct", "(default)") and float(one) > 0 and float(serial) > 0 and float(no_cache) > 0
     assert float(ratio) == pytest.approx(float(incl) / float(excl), abs=0.006)  # decoding included / excluded

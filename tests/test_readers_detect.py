@@ -90,7 +90,10 @@ def test_marker_files_win_over_other_layouts(tmp_path: Path) -> None:
 
 
 class DecodeCounter:
+    """Counts cv2.imdecode calls, with the readers' disk cache of decoded images off (it would answer instead)."""
+
     def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
+        monkeypatch.setenv("CTRACK_DECODE_CACHE_MB", "0")
         self.calls = 0
         real = cv2.imdecode
 

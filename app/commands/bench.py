@@ -15,9 +15,11 @@ Runs are interleaved: each of the ``--runs`` rounds runs every measurement once,
 machine's load hits all of them alike; the load average before and after is in the result.
 Decoding included: frames decoded by threads ahead of the tracker (``app.running.Prefetch``, what
 ``ctrack track`` does: ``decode_workers`` of them, two for files on two cores), as
-``fps_incl_one_decoder`` by one such thread, and as ``fps_incl_serial`` decoded in line before each
-step (the old way). On a machine whose cores are busy with other work the threads have no core to run on
-and the three come out alike.
+``fps_incl_one_decoder`` by one such thread, as ``fps_incl_serial`` decoded in line before each
+step (the old way), and as ``fps_incl_no_cache`` with the readers' disk cache of decoded images off
+(``sessions.readers._decoded``: the bench's first decoding fills it, so the other three read it, as a
+sequence's second and later runs do). On a machine whose cores are busy with other work the threads have
+no core to run on and the four come out alike.
 
 ``--baseline-cmd "PROGRAM {list} {box}"`` adds an external tracker measured in the same rounds: the
 bench's frames are written once as lossless PNGs, ``{list}`` is a file naming them one per line and
@@ -47,6 +49,7 @@ import numpy as np
 from app.commands.table import _parse_assignments
 from app.running import FrameCache, Prefetch, _progress, decode_workers, load_params, open_sequence_arg, track
 from sessions.frames import GroundTruth, Sequence
+from sessions.readers import _decoded as decoded_images
 from tracker import registry
 from tracker.params import replace_path, to_dict
 
@@ -134,6 +137,9 @@ class SpeedRow:
     fps_incl_serial: float | None = None  # median over runs, decoded in line before each step (no decoder thread)
     ratio_to_baseline: float | None = None  # fps_excl / the --baseline-cmd row's fps_excl in this run
     fps_incl_one_decoder: float | None = None  # median over runs, decoded by one thread ahead (Prefetch workers=1)
+    # fps_incl with the readers' disk cache of decoded images off (sessions.readers._decoded): what a
+    # sequence's first run gets; fps_incl reads the images the bench's first decoding left there.
+    fps_incl_no_cache: float | None = None
 
 
 def _warm_up(seq: Sequence, cache: FrameCache, name: str, params: Any) -> None:
@@ -152,9 +158,13 @@ def _time_excl(seq: Sequence, cache: FrameCache, name: str, params: Any) -> tupl
 
 
 def _time_incl(seq: Sequence, start: int, stop: int, name: str, params: Any, threaded: bool,
-               workers: int | None = None) -> float:
+               workers: int | None = None, disk_cache: bool = True) -> float:
     """Decoding-included fps of one run: wall time from the first decode to the last step; ``threaded``:
-    decoded by ``workers`` Prefetch threads (default: as ``ctrack track`` decodes), else in line."""
+    decoded by ``workers`` Prefetch threads (default: as ``ctrack track`` decodes), else in line;
+    ``disk_cache`` False: every image decoded from its file (the readers' cache of decoded images off)."""
+    if not disk_cache:
+        with decoded_images.disabled():
+            return _time_incl(seq, start, stop, name, params, threaded, workers)
     t0 = time.perf_counter()
     if threaded:
         source: Any = Prefetch(seq, start, stop, workers=workers)
@@ -256,6 +266,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         incl: list[list[float]] = [[] for _ in jobs]
         serial: list[list[float]] = [[] for _ in jobs]
         one: list[list[float]] = [[] for _ in jobs]
+        no_cache: list[list[float]] = [[] for _ in jobs]
         workers = decode_workers(seq)
         base_fps: list[float] = []
         base_cpu: list[float] = []
@@ -275,6 +286,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
                     serial[j].append(_time_incl(seq, start, stop, t, p, threaded=False))
                     if workers > 1:
                         one[j].append(_time_incl(seq, start, stop, t, p, threaded=True, workers=1))
+                    if seq.parallel_loads:  # a reader's files (a rendered scene has no decoding to cache)
+                        no_cache[j].append(_time_incl(seq, start, stop, t, p, threaded=True, disk_cache=False))
     med = statistics.median
     rows: list[SpeedRow] = []
     if baseline is not None:
@@ -283,7 +296,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     for j, (t, setting, _) in enumerate(jobs):
         rows.append(SpeedRow(t, setting, med(excl[j]), med(incl[j]) if incl[j] else None, med(cpu[j]), tuple(excl[j]),
                              None, med(serial[j]) if serial[j] else None,
-                             fps_incl_one_decoder=med(one[j]) if one[j] else None))
+                             fps_incl_one_decoder=med(one[j]) if one[j] else None,
+                             fps_incl_no_cache=med(no_cache[j]) if no_cache[j] else None))
     mil = next((r.fps_excl for r in rows if r.tracker == "mil" and r.setting == ""), None)
     ref = rows[0].fps_excl if baseline is not None else None
     rows = [SpeedRow(**{**asdict(r), "ratio_to_mil": r.fps_excl / mil if mil else None,
@@ -300,6 +314,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         "load_avg_after": list(os.getloadavg()),
         "baseline_cmd": args.baseline_cmd,
         "decode_workers": workers,  # Prefetch threads behind fps_incl
+        "decode_cache": str(decoded_images.folder()) if decoded_images.budget_bytes() else None,
         # What each tracker's base row ran with: its preset, then the parameter file over it if given.
         "presets": {t: presets.get(t, "default") for t in trackers},
         "params_files": {t: params_files[t] for t in trackers if t in params_files},
@@ -314,7 +329,7 @@ def render(result: dict[str, Any]) -> str:
         f"bench on {result['sequence']} ({w}×{h}, {result['frames']} frames, {_runs_said(result['runs'])}, "
         f"cv2 threads {result['cv2_threads']}, cpus {result['cpus']}{_load_said(result)})",
         f"{'tracker':<10} {'setting':<28} {'fps (no decode)':>16} {'fps (decode)':>13} {'1 dec.':>7} {'serial':>7} "
-        f"{'dec/no':>7} {'× mil':>7} "
+        f"{'no cache':>8} {'dec/no':>7} {'× mil':>7} "
         f"{'× base':>7} {'CPU-time fps':>13} {'× mil':>7} {'× base':>7}",
     ]
     rows = result["rows"]
@@ -333,7 +348,8 @@ def render(result: dict[str, Any]) -> str:
                                                    if t in result["params_files"] else ")")
         lines.append(f"{t:<10} {r['setting'] if r['setting'] and r['setting'] != '--baseline-cmd' else base:<28} "
                      f"{r['fps_excl']:>16.1f} {num(r['fps_incl']):>13} {num(r.get('fps_incl_one_decoder')):>7} "
-                     f"{num(r.get('fps_incl_serial')):>7} {num(_incl_ratio(r), '.2f'):>7} "
+                     f"{num(r.get('fps_incl_serial')):>7} {num(r.get('fps_incl_no_cache')):>8} "
+                     f"{num(_incl_ratio(r), '.2f'):>7} "
                      f"{num(r['ratio_to_mil']):>7} {num(r.get('ratio_to_baseline'), '.2f'):>7} "
                      f"{r['cpu_fps_excl']:>13.1f} {num(r['cpu_fps_excl'] / mil_cpu if mil_cpu else None):>7} "
                      f"{num(r['cpu_fps_excl'] / base_cpu if base_cpu else None, '.2f'):>7}")

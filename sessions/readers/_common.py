@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 
 from sessions.errors import CorruptImageError, DatasetError
+from sessions.readers import _decoded
 from sessions.frames import ABSENT, GroundTruth, Sequence
 
 # JPEG ends with the EOI marker; some encoders pad a few zero bytes after it.
@@ -101,6 +102,18 @@ def _imdecode_with_messages(data: np.ndarray, flags: int) -> tuple[np.ndarray | 
 
 def _decode(path: Path, frame: int, flags: int, what: str, listen: bool = True) -> np.ndarray:
     data = read_image_bytes(path, frame)
+    # The same bytes decoded before come from the disk cache (sessions.readers._decoded); what is kept
+    # there decoded cleanly, and damaged bytes are another key, so their errors are raised as below.
+    k = _decoded.key(data, flags)
+    img = _decoded.get(k)
+    if img is not None:
+        return img
+    img = _decode_bytes(path, frame, data, flags, what, listen)
+    _decoded.put(k, img)
+    return img
+
+
+def _decode_bytes(path: Path, frame: int, data: np.ndarray, flags: int, what: str, listen: bool) -> np.ndarray:
     if not listen:
         img = cv2.imdecode(data, flags)
         if img is not None:
