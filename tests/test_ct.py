@@ -13,6 +13,7 @@ from tracker.ct import (
     CompressiveTracker,
     CTParams,
     GreyConversion,
+    GreyFrame,
     HaarFeatures,
     disk_offsets,
     to_grey,
@@ -306,3 +307,22 @@ def test_the_grid_kernel_and_the_gather_kernel_give_identical_features() -> None
         np.testing.assert_array_equal(core.features_at(grey, xy), grid)  # whichever kernel it picks
         assert core._feat is not None
         np.testing.assert_allclose(grid, _direct_features(grey, core._feat, xy), rtol=1e-9, atol=1e-6)
+
+
+def test_features_at_reuses_a_frames_results_only_for_that_frame_and_layout() -> None:
+    rng = np.random.default_rng(3)
+    colour = rng.integers(0, 256, (120, 160, 3), dtype=np.uint8)
+    core = CompressiveTracker(CTParams(), seed=1)
+    core.init(GreyFrame(colour, GreyConversion.BGR2GRAY), BoxXYWH(40, 30, 30, 24))
+    xy = np.array([[40, 30], [42, 31], [10, 5]], dtype=np.int64)
+    frame = GreyFrame(colour, GreyConversion.BGR2GRAY)
+    first = core.features_at(frame, xy)
+    assert core.features_at(frame, xy.copy()) is first and not first.flags.writeable  # same frame, same candidates
+    fresh = core._compute_features(frame, xy)
+    assert np.array_equal(first, fresh)
+    brighter = GreyFrame(np.clip(colour.astype(int) + 9, 0, 255).astype(np.uint8), GreyConversion.BGR2GRAY)
+    assert not np.array_equal(core.features_at(brighter, xy), first)  # another frame is computed afresh
+    grey = cv2.cvtColor(colour, cv2.COLOR_BGR2GRAY)
+    assert core.features_at(grey, xy) is not core.features_at(grey, xy)  # a plain array may be refilled in place
+    core.resize(36, 28)
+    assert core.features_at(frame, xy).shape == first.shape and not np.array_equal(core.features_at(frame, xy), first)

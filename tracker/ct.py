@@ -320,6 +320,10 @@ class CompressiveTracker:
         # scores_of's per-feature terms and the model arrays they were computed from (checked by identity:
         # every update makes new arrays, so a model set from outside is seen too).
         self._coefficients: tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]] | None = None
+        # features_at's results on the current GreyFrame and layout, by the candidates' bytes.
+        self._memo_frame: GreyFrame | None = None
+        self._memo_layout: HaarFeatures | None = None
+        self._memo: dict[bytes, np.ndarray] = {}
         m = params.n_features
         self.mu_pos, self.sigma_pos = np.zeros(m), np.ones(m)
         self.mu_neg, self.sigma_neg = np.zeros(m), np.ones(m)
@@ -351,8 +355,26 @@ class CompressiveTracker:
         return clipped
 
     def features_at(self, grey: Grey, xy: np.ndarray) -> np.ndarray:
-        """M×K feature values of the boxes whose top-left corners are the K×2 int rows of ``xy`` (inside the frame)."""
-        self._require_init()
+        """M×K feature values of the boxes whose top-left corners are the K×2 int rows of ``xy`` (inside the frame).
+
+        On a :class:`GreyFrame` the last few results are kept for that frame (read-only): a lost frame
+        scores the same candidates with two models (the running and the first frame's classifier,
+        ``tracker.recovery.using``), and the values depend only on the frame, the layout and ``xy``."""
+        feat = self._require_init()
+        if not isinstance(grey, GreyFrame):  # a plain array may be a buffer its owner refills in place
+            return self._compute_features(grey, xy)
+        if self._memo_frame is not grey or self._memo_layout is not feat:
+            self._memo_frame, self._memo_layout, self._memo = grey, feat, {}
+        key = np.ascontiguousarray(xy, dtype=np.int64).tobytes()
+        hit = self._memo.get(key)
+        if hit is None:
+            if len(self._memo) >= 8:
+                self._memo.clear()
+            hit = self._memo[key] = self._compute_features(grey, xy)
+            hit.flags.writeable = False
+        return hit
+
+    def _compute_features(self, grey: Grey, xy: np.ndarray) -> np.ndarray:
         w, h = self._size
         ii, stride, x0, y0 = _region_integral(grey, xy, w, h)
         cy, cx, wts, ptr = self._corners
