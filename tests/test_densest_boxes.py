@@ -13,7 +13,7 @@ from tracker.feedback_params import FeedbackParams
 
 def _float_counts_peaks(depth: np.ndarray, z: float, box_wh: tuple[int, int], params: FeedbackParams) -> list:
     """The peaks as densest_boxes found them with float32 counts (before the uint16 path)."""
-    mask = (np.abs(depth - np.float32(z)) < params.depth_gate_m).astype(np.uint8)
+    mask = td.at_target_depth(depth, z, params).astype(np.uint8)
     w, h = box_wh
     counts = cv2.boxFilter(mask, cv2.CV_32F, (w, h), normalize=False, borderType=cv2.BORDER_CONSTANT)
     peaks = []

@@ -175,3 +175,17 @@ def test_within_gate_is_the_float32_gate_test_pixel_for_pixel_at_its_edges():
         want = (np.abs(depth - np.float32(z)) < gate).astype(np.uint8)
         np.testing.assert_array_equal(within_gate(depth, z, gate), want)
         assert want[0, :13].any() and not want[0, :13].all()  # the lower edge is inside the tested values
+
+
+def test_within_gate_with_a_nearer_bound_is_the_asymmetric_float32_test_pixel_for_pixel():
+    from tracker.depth import gate_bounds, within_gate
+
+    rng = np.random.default_rng(4)
+    for z, gate, near in ((1.0, 0.3, 0.1), (1.2345678, 0.3, 0.07), (2.5, 0.25, 0.2), (0.1, 0.3, 0.3)):
+        lo, hi = gate_bounds(z, near)[0], gate_bounds(z, gate)[1]
+        edges = np.concatenate([np.float32(b) + np.arange(-6, 7) * np.spacing(np.float32(b)) for b in (lo, hi)])
+        depth = np.concatenate([edges, rng.uniform(0.0, 4.0, 500), [0.0]]).astype(np.float32).reshape(1, -1)
+        behind = depth - np.float32(z)
+        want = ((behind < gate) & (-behind < near)).astype(np.uint8)
+        np.testing.assert_array_equal(within_gate(depth, z, gate, near), want)
+        assert want[0, :13].any() and not want[0, :13].all()  # the nearer edge is inside the tested values

@@ -227,6 +227,18 @@ def test_hold_counts_frames_since_failure_and_is_a_parameter():
         assert events[first_back] is Event.CONFIRMED
 
 
+def test_a_pass_at_another_place_starts_the_confirmation_count_again():
+    """recover_same_place: two passing frames at places λ1 apart are two candidates, not one confirmed target."""
+    params = dataclasses.replace(P, reinit_hold_frames=1, recover_confirm_frames=2)
+    elsewhere = dataclasses.replace(GOOD, moved=True)
+    modes, events, _ = _run([GOOD, OCCLUDED, GOOD, elsewhere, elsewhere, GOOD], params)
+    assert events[2:] == [Event.EVIDENCE, Event.EVIDENCE, Event.EVIDENCE, Event.CONFIRMED]
+    assert modes[-1] is Mode.TRACKING and Mode.TRACKING not in modes[2:5]
+    modes, events, _ = _run([GOOD, OCCLUDED, GOOD, GOOD], params)  # the same place twice: confirmed
+    assert events[3] is Event.CONFIRMED
+    assert not registry.get("rgbd").preset("paper").feedback.recover_same_place
+
+
 def test_failure_confirm_frames_needs_consecutive_reinit_cells():
     params = dataclasses.replace(P, failure_confirm_frames=2)
     modes, events, _ = _run([GOOD, OCCLUDED, GOOD, OCCLUDED, OCCLUDED], params)

@@ -397,20 +397,10 @@ def _densest(tracker: RGBDTracker, depth: np.ndarray) -> list[tuple[float, float
     return td.densest_boxes(depth, tracker.state.depth_smooth, tracker.ct.core.box_size, tracker.params.feedback)
 
 
-def test_depth_profile_leaves_out_an_occluder_in_front_and_needs_enough_target():
+def test_depth_profile_needs_enough_target():
     tracker, _, depth = _scene_tracker()
     box = BoxXYWH(55, 35, 50, 50)  # the target plus a rim of wall
-    clear = _profile(tracker, depth, box)
-    covered = depth.copy()
-    covered[35:85, 85:105] = 0.9  # an occluder 0.6 m nearer over 40 % of the box (a quarter of the target)
-    assert clear is not None
-    ignored = _profile(tracker, covered, box)
-    assert ignored is not None
-    import cv2
-
-    assert cv2.compareHist(clear, ignored, cv2.HISTCMP_BHATTACHARYYA) < 0.15
-    counted, _, _ = _scene_tracker(profile_ignore_nearer=False)
-    assert cv2.compareHist(clear, _profile(counted, covered, box), cv2.HISTCMP_BHATTACHARYYA) > 0.4
+    assert _profile(tracker, depth, box) is not None
     sliver = depth.copy()
     sliver[35:85, 70:105] = 0.9  # 30 of 40 target columns covered: 16 % of the readings left at 1.5 m
     assert _profile(tracker, sliver, box) is None

@@ -1,4 +1,4 @@
-"""rgbd's occluder, exit and appearance checks (issue 22 §3) on tiny hand-made depth scenes.
+"""rgbd's nearer-surface, exit and appearance checks (issue 22 §3) on tiny hand-made depth scenes.
 
 A flat 1.5 m target (box 40×40 at (60, 40)) before a 3 m wall; each test changes the scene and asks the check
 itself, so a failure names the check, not a tracking run that happened to drift.
@@ -12,7 +12,6 @@ import numpy as np
 
 from tracker.ct import GreyFrame
 from tracker.feedback import FeedbackParams
-from tracker.occluder import nearer_fraction, occluder_gap_m, surface_spread
 from tracker.recovery import looks_like_target, score_at
 from tracker.rgbd import RGBDParams, RGBDTracker
 from tracker.types import BoxXYWH
@@ -36,48 +35,6 @@ def _tracker(**feedback) -> tuple[RGBDTracker, np.ndarray, np.ndarray]:
     tracker = RGBDTracker(params, 0)
     tracker.init(colour, depth, BOX)
     return tracker, colour, depth
-
-
-def test_the_occluder_gap_follows_the_targets_own_spread_above_a_floor():
-    fb = FeedbackParams()
-    _, _, depth = _tracker()
-    spread = surface_spread(depth, BOX, 1.5, fb)
-    assert spread is not None and 0.002 < spread < 0.004  # the 3 mm noise drawn on the plane
-    assert occluder_gap_m(spread, fb) == fb.occluder_gap_min_m  # 4σ = 12 mm is below the 3 cm floor
-    assert occluder_gap_m(0.02, fb) == 4 * 0.02  # a tilted target: its own spread
-    tilted = np.full((160, 240), 3.0, np.float32)
-    tilted[40:80, 60:100] = np.linspace(1.4, 1.6, 40, dtype=np.float32)[None, :]
-    assert surface_spread(tilted, BOX, 1.5, fb) > 0.04
-
-
-def test_a_board_inside_the_depth_gate_covering_the_box_counts_as_nearer_a_target_moving_nearer_does_not():
-    fb = FeedbackParams()
-    _, _, depth = _tracker()
-    gap = occluder_gap_m(0.003, fb)
-    assert nearer_fraction(depth, BOX, 1.5, gap, fb) == 0.0
-    board = depth.copy()
-    board[40:80, 60:72] = 1.4  # 10 cm in front, well inside the 0.3 m gate: 30 % of the box
-    assert abs(nearer_fraction(board, BOX, 1.5, gap, fb) - 0.3) < 0.01
-    # The whole target 12 cm nearer than the smoothed depth still lags: its own surface, no occluder.
-    nearer = depth.copy()
-    nearer[40:80, 60:100] -= 0.12
-    assert nearer_fraction(nearer, BOX, 1.5, gap, fb) == 0.0
-    # A misplaced box, mostly on a wall 0.2 m behind the target (inside the gate): the target is not "nearer".
-    wall = depth.copy()
-    wall[wall > 2.0] = 1.7
-    wide = BoxXYWH(40, 20, 80, 80)
-    assert nearer_fraction(wall, wide, 1.5, gap, fb) == 0.0
-
-
-def test_an_update_row_on_a_partly_covered_box_does_not_learn_the_occluder():
-    def updated(veto: bool) -> bool:
-        tracker, colour, depth = _tracker(occluder_veto=veto)
-        board = depth.copy()
-        board[40:80, 60:76] = 1.42  # 8 cm in front over 40 % of the target, the colour unchanged
-        return tracker.step(colour, board).detail.classifier_updated
-
-    assert updated(veto=False)
-    assert not updated(veto=True)
 
 
 def _vrv_at(xy: tuple[float, float], depth_m: float) -> VRVDetail:
@@ -128,3 +85,25 @@ def test_the_first_frames_classifier_searches_around_a_target_depth_box_for_the_
     assert abs(found[0] - 170.0) <= 4 and abs(found[1] - 110.0) <= 4
     off, _, _ = _tracker(recover_first_model=False)
     assert off._first_model_finds(off.state, grey, dense) == []
+
+
+def test_a_surface_nearer_than_near_gate_is_not_the_targets_depth_a_farther_one_within_depth_gate_is():
+    """near_gate_m: a book 0.25 m in front of the target (inside the 0.3 m depth gate) is an occluder, not the target;
+    0.2 m behind it still counts as the target's depth, and with near_gate_m = depth_gate_m the gate is symmetric."""
+    from tracker import target_depth as td
+
+    fb = FeedbackParams()
+    assert fb.near_gate_m < 0.25 < fb.depth_gate_m
+    values = np.array([1.25, 1.4, 1.5, 1.7], np.float32)
+    assert td.at_target_depth(values, 1.5, fb).tolist() == [False, True, True, True]
+    assert td.nearer_than_target(1.25, 1.5, fb) and not td.farther_than_target(1.7, 1.5, fb)
+    symmetric = dataclasses.replace(fb, near_gate_m=fb.depth_gate_m)
+    assert td.at_target_depth(values, 1.5, symmetric).tolist() == [True, True, True, True]
+    tracker, _, depth = _tracker()
+    book = depth.copy()
+    book[30:90, 50:110] = 1.25  # lying over the whole target
+    on_book = _vrv_at((80.0, 60.0), 1.25)
+    assert tracker._surface_check(book, (80.0, 60.0), on_book, 1.5) is False  # both boxes on the book: a failure
+    assert tracker._surface_check(depth, (80.0, 60.0), on_book, 1.5) is True  # CT's box still on the target
+    paper_like, _, _ = _tracker(near_gate_m=0.3)
+    assert paper_like._surface_check(book, (80.0, 60.0), on_book, 1.5) is None

@@ -9,7 +9,7 @@ a UI or storage. Where things are:
   ``vrv_features``, their ranking ``vrv_ranking``, the per-frame mean-shift search ``vrv_search``), ``mil``,
   ``static``, and ``rgbd`` (the paper's composition; its per-frame step is ``RGBDTracker.step``: measure →
   decide → apply; the state it carries, one frame's measurements and the record: ``rgbd_state``; the
-  appearance half of its recovery test: ``recovery``; its occluder test: ``occluder``);
+  appearance half of its recovery test: ``recovery``);
 * CT's Kalman filter of the box centre (the paper's eqs. 3–13): ``kalman``;
 * Table 1, its measures and bands, and the state machine, as pure functions: ``feedback``, over the
   parameters it declares in ``feedback_params``;

@@ -322,10 +322,14 @@ def gate_bounds(z_m: float, gate_m: float) -> tuple[float, float]:
     return bounds[0], bounds[1]
 
 
-def within_gate(depth_m: np.ndarray, z_m: float, gate_m: float) -> np.ndarray:
+def within_gate(depth_m: np.ndarray, z_m: float, gate_m: float, near_m: float | None = None) -> np.ndarray:
     """uint8 0/1 mask of ``np.abs(depth_m − np.float32(z_m)) < gate_m`` for a float32 depth image,
-    computed with one ``cv2.inRange`` over :func:`gate_bounds` (the same pixels; 3× cheaper on a frame)."""
-    in_range = cv2.inRange(depth_m, *gate_bounds(z_m, gate_m))
+    computed with one ``cv2.inRange`` over :func:`gate_bounds` (the same pixels; 3× cheaper on a frame).
+    With ``near_m`` (< ``gate_m``) the bound in front of ``z_m`` is ``near_m`` instead."""
+    lo, hi = gate_bounds(z_m, gate_m)
+    if near_m is not None and near_m < gate_m:
+        lo = gate_bounds(z_m, near_m)[0]
+    in_range = cv2.inRange(depth_m, lo, hi)
     mask: np.ndarray = cv2.bitwise_and(in_range, 1)  # type: ignore[call-overload]
     return mask
 

@@ -103,6 +103,8 @@ class Evidence:
     """VR-V left the target's depth and CT's box does not hold it either (``vrv_surface_check``)."""
     score_at_depth: bool | None = None
     """CT's best candidate box holds the target's depth (``recover_score_at_depth``, recovery test only)."""
+    moved: bool = False
+    """The recovery test's place is λ1 or more from the previous frame's (``recover_same_place``): a new candidate."""
 
 
 def _band(value: float | None, bounds: tuple[float, ...]) -> int:
@@ -424,10 +426,15 @@ def classify_event(state: MachineState, row: TableRow, evidence: Evidence, param
             return Event.HOLDING
         if not recovery_evidence(evidence, params):
             return Event.NO_EVIDENCE
-        if state.recovery_streak + 1 >= params.recover_confirm_frames:
+        if _recovery_streak(state, evidence) >= params.recover_confirm_frames:
             return Event.CONFIRMED
         return Event.EVIDENCE
     raise AssertionError(f"unhandled mode {state.mode}")
+
+
+def _recovery_streak(state: MachineState, evidence: Evidence) -> int:
+    """Consecutive passing frames including this one; a pass at another place (``moved``) starts a new count."""
+    return 1 if evidence.moved else state.recovery_streak + 1
 
 
 def next_state(
@@ -441,7 +448,7 @@ def next_state(
         streak = state.failure_streak + 1 if failing else 0
         return MachineState(Mode.TRACKING, 0, streak, 0), event
     since = state.frames_since_failure + 1 if state.mode is not Mode.TRACKING else 0
-    recovery = state.recovery_streak + 1 if event in (Event.EVIDENCE, Event.CONFIRMED) else 0
+    recovery = _recovery_streak(state, evidence) if event in (Event.EVIDENCE, Event.CONFIRMED) else 0
     return MachineState(mode, since, 0, recovery), event
 
 

@@ -80,6 +80,11 @@ class FeedbackParams:
         2, unit="frames", lo=1, hi=30, step=1, symbol="", group="lost",
         doc="Consecutive frames passing the recovery test before the trackers are re-initialised.",
     )
+    recover_same_place: bool = param(
+        True, group="lost",
+        doc="Beyond the paper: the recover_confirm_frames passing frames must find the target at one place (each "
+        "within λ1 of the previous one's); a pass elsewhere starts the count again.",
+    )
     report_recovering: bool = param(
         True, group="lost",
         doc="Beyond the paper: while recovering (not yet confirmed) report the box where the evidence is, "
@@ -124,11 +129,6 @@ class FeedbackParams:
         0.15, unit="", lo=0.0, hi=1.0, step=0.01, symbol="", group="lost",
         doc="With coast_frames: the fraction of the last box's readings at the target's depth below which the "
         "target counts as gone.",
-    )
-    profile_ignore_nearer: bool = param(
-        True, group="lost",
-        doc="The recovery profile leaves out readings depth_gate_m in front of the box's target surface (a "
-        "partly covering occluder).",
     )
     recover_fill_min: float = param(
         0.3, unit="", lo=0.0, hi=1.0, step=0.05, symbol="", group="lost",
@@ -201,26 +201,6 @@ class FeedbackParams:
         doc="Fraction of CT's box at the target's depth needed to keep it as the target when VR-V jumps "
         "surfaces.",
     )
-    occluder_veto: bool = param(
-        True, group="fusion",
-        doc="Beyond the paper: an update row whose box holds occluder_fill readings in front of the target's surface "
-        "(tracker.occluder) learns nothing: no classifier update, no depth or profile model step.",
-    )
-    occluder_fill: float = param(
-        0.1, unit="", lo=0.0, hi=1.0, step=0.01, symbol="", group="fusion",
-        doc="With occluder_veto: the fraction of the box's readings in front of the target's surface from which the "
-        "frame counts as occluded. Smaller: learns less of a creeping occluder, and fewer frames.",
-    )
-    occluder_gap_sigmas: float = param(
-        4.0, unit="σ", lo=0.0, hi=100.0, step=0.5, symbol="", group="fusion",
-        doc="With occluder_veto: a reading this many of the target surface's depth spread at frame 0 (robust σ) in "
-        "front of its surface is another surface. Larger: a thicker or tilted target is not taken for an occluder.",
-    )
-    occluder_gap_min_m: float = param(
-        0.03, unit="m", lo=0.0, hi=1.0, step=0.005, symbol="", group="fusion",
-        doc="With occluder_veto: the smallest such gap, for a target whose frame-0 spread is below the noise it "
-        "will have later (it moves away, the light changes).",
-    )
     ct_reset_frames: int = param(
         5, unit="frames", lo=0, hi=1000, step=1, symbol="", group="fusion",
         doc="Beyond the paper, the mirror of rows 4/5: after this many consecutive row-3 frames CT is "
@@ -270,6 +250,12 @@ class FeedbackParams:
         doc="A trusted frame's target depth feeds the smoothed depth only if within this of it; also 'at the "
         "target's depth' elsewhere.",
     )
+    near_gate_m: float = param(
+        0.2, unit="m", lo=0.01, hi=10.0, step=0.01, symbol="", group="scale",
+        doc="Beyond the paper: how far *in front of* the target's depth a reading may be and still be 'at the "
+        "target's depth' (depth_gate_m is the bound behind it). A target cannot come nearer by more between trusted "
+        "frames; a board or a book lying on it can. Equal to depth_gate_m: the symmetric gate.",
+    )
     scale_min: float = param(
         0.3, unit="×", lo=0.05, hi=1.0, step=0.05, symbol="", group="scale",
         doc="Smallest box scale relative to the initial box.",
@@ -294,6 +280,11 @@ class FeedbackParams:
         if not self.delta0 < self.delta1:
             raise ValueError(
                 f"FeedbackParams.delta0/delta1: expected δ0 < δ1, got δ0={self.delta0}, δ1={self.delta1}"
+            )
+        if not self.near_gate_m <= self.depth_gate_m:
+            raise ValueError(
+                f"FeedbackParams.near_gate_m/depth_gate_m: expected near_gate_m <= depth_gate_m, got "
+                f"{self.near_gate_m} > {self.depth_gate_m}"
             )
         if not self.scale_min <= self.scale_max:
             raise ValueError(

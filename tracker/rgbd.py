@@ -46,13 +46,16 @@ docs in :class:`tracker.feedback.FeedbackParams` say what each does):
   classifier happens to score well is not the target), and a depth-profile match only where the
   classifier does not contradict it (a surface a few cm from the target's depth — a distractor, a holder —
   has its profile; only appearance tells them apart).
-* **An occluder is not learnt** (``occluder_veto``, :mod:`tracker.occluder`): an update row whose box holds a
-  surface in front of the target's own (by more than its frame-0 depth spread, not the 0.3 m gate) learns nothing,
-  so a board creeping over the target, or a book laid on it, never enters the classifier or the depth models.
 * **The target left the view** (``vrv_surface_farther``): VR-V on the background behind the target, and CT's box
   nearly empty of the target's depth, is a failure (an exit through an edge otherwise keeps reporting the edge).
 * **Two appearance models vote** (``recover_first_model``, :mod:`tracker.recovery`): the first frame's classifier
   can vouch for a depth-profile match the running one, contaminated before the loss, would veto.
+* **A nearer surface is not the target's depth** (``near_gate_m``, :func:`tracker.target_depth.at_target_depth`): a
+  reading counts as the target's depth up to ``depth_gate_m`` behind it but only ``near_gate_m`` in front, so a board
+  0.1–0.3 m in front, or a book laid over the object, is an occluder to every depth check (VR-V's surface, the
+  smoothed depth, the occluder veto, the recovery), not the target.
+* **A recovery is confirmed at one place** (``recover_same_place``): the passing frames must find the target within
+  λ1 of each other; a pass elsewhere is a new candidate and starts the count again.
 * **What a lost frame reports** (``coast_frames``, ``report_recovering``,
   :class:`tracker.feedback.Report`): the last well-tracked box while the target's depth is still in
   it, and the tentative box while recovering; only confirmation re-initialises the trackers.
@@ -87,7 +90,6 @@ from tracker.feedback import (
     decide,
     holding,
 )
-from tracker.occluder import nearer_fraction, occluder_gap_m, surface_spread
 from tracker.params import param, validate
 from tracker.registry import TrackerSpec, register
 from tracker.recovery import looks_like_target, model_of, score_at, using
@@ -157,9 +159,7 @@ class RGBDTracker(Tracker):
             ref_score=score_at(self.ct.core, GreyFrame(colour_bgr, self.params.ct_kalman.ct.grey), box),
             ref_hist=ref_hist, good_hist=good_hist, depth0=z, depth_smooth=z, depth_at_loss=z, scale=1.0,
         )
-        gap = occluder_gap_m(surface_spread(depth_m, box, z, fb), fb)
-        self._state = replace(self._state, first_model=model_of(self.ct.core), first_ref_score=self._state.ref_score,
-                              occluder_gap_m=gap)
+        self._state = replace(self._state, first_model=model_of(self.ct.core), first_ref_score=self._state.ref_score)
         return StepResult(box)
 
     def step(self, colour_bgr: np.ndarray, depth_m: np.ndarray | None) -> StepResult:
@@ -210,9 +210,13 @@ class RGBDTracker(Tracker):
         if lost and fb.recover_score_at_depth and not holding(s.machine, fb):
             at_depth = td.fill(depth_m, self._box_at(ct_meas), s.depth_smooth, fb) >= fb.recover_fill_min
             evidence = dataclasses.replace(evidence, score_at_depth=at_depth)
+        evidence_xy = depth_back if depth_back is not None else ct_meas
+        if fb.recover_same_place and s.machine.mode is Mode.RECOVERING:
+            moved = (d := dist(evidence_xy, s.prev_evidence_xy)) is None or d >= fb.lambda1_px
+            evidence = dataclasses.replace(evidence, moved=moved)
         return Measured(
             grey=grey, cdet=cdet, vdet=vdet, ct_meas=ct_meas, ct_xy=ct_xy, score=score, vrv_rejected_xy=vrv_rejected,
-            hist=hist, evidence_xy=depth_back if depth_back is not None else ct_meas, evidence=evidence,
+            hist=hist, evidence_xy=evidence_xy, evidence=evidence,
         )
 
     def _probe_at_vrv(
@@ -270,7 +274,7 @@ class RGBDTracker(Tracker):
             return td.fill(depth_m, self._box_at(ct_meas), z, fb) >= fb.vrv_surface_fill
         # Behind the target: on a large box VR-V's median may be the background while it is on the target, so CT's
         # box fails only when the target's surface is nearly gone from it (the target left the view).
-        if fb.vrv_surface_farther and td.nearer_than_target(z, vdet.target_depth_m, fb):
+        if fb.vrv_surface_farther and td.farther_than_target(vdet.target_depth_m, z, fb):
             return td.fill(depth_m, self._box_at(ct_meas), z, fb) >= fb.coast_fill_min
         return None
 
@@ -341,7 +345,8 @@ class RGBDTracker(Tracker):
         report, out = self._report(s, d, depth_m, a.box, m.evidence_xy)
         next_radius_px = self.params.ct_kalman.ct.search_radius_px * d.actions.radius_factor
         record = feedback_record(s, m, d, a, report, next_radius_px)
-        s = replace(s, machine=d.state, actions=d.actions, prev_row=d.row.row_id, prev_vrv_xy=a.vrv_next)
+        s = replace(s, machine=d.state, actions=d.actions, prev_row=d.row.row_id, prev_vrv_xy=a.vrv_next,
+                    prev_evidence_xy=None if tracking else m.evidence_xy)
         return s, StepResult(out, m.score, record)
 
     def _on_failure(self, s: FusionState) -> FusionState:
@@ -372,20 +377,12 @@ class RGBDTracker(Tracker):
         if fb.fuse_vrv and d.actions.update_classifier and vrv_xy is not None and steady_depth:
             ct_xy = self.ct.fuse_measurement(vrv_xy, self.params.ct_kalman.kalman.alpha * fb.fuse_vrv_alpha)
             a = replace(a, ct_xy=ct_xy, box=self._box_at(ct_xy))
-        if d.actions.update_classifier and m.vrv_rejected_xy is None and not self._occluded(s, depth_m, a.box):
+        if d.actions.update_classifier and m.vrv_rejected_xy is None:
             s, a = self._learn(s, m, d, depth_m, a)
         if d.actions.reset_vrv:
             self.vrv.reset(a.ct_xy)
             a = replace(a, vrv_reset=True, vrv_next=a.ct_xy)
         return self._correct_ct_drift(s, m, d, a)
-
-    def _occluded(self, s: FusionState, depth_m: np.ndarray, box: BoxXYWH) -> bool:
-        """``occluder_veto``: a surface in front of the target's covers ``occluder_fill`` of the box
-        (:mod:`tracker.occluder`); learning this frame would learn the occluder."""
-        fb = self.params.feedback
-        if not fb.occluder_veto:
-            return False
-        return nearer_fraction(depth_m, box, s.depth_smooth, s.occluder_gap_m, fb) >= fb.occluder_fill
 
     def _learn(
         self, s: FusionState, m: Measured, d: Decision, depth_m: np.ndarray, a: Applied,
@@ -404,7 +401,7 @@ class RGBDTracker(Tracker):
         # Only frames the table trusts feed the depth, and only a plausible step of it: an occluder's
         # (or, as the target leaves, the background's) depth would resize the box.
         depth_now = m.vdet.target_depth_m
-        if depth_now is not None and (s.depth_smooth is None or abs(depth_now - s.depth_smooth) < fb.depth_gate_m):
+        if depth_now is not None and (s.depth_smooth is None or td.near_target(depth_now, s.depth_smooth, fb)):
             s = replace(s, depth_smooth=ema(s.depth_smooth, depth_now, fb.scale_smoothing))
         if d.row.row_id == ROW_STEADY.row_id:
             s = replace(s, ref_score=ema(s.ref_score, m.score, fb.score_reference_rate))
@@ -514,13 +511,14 @@ _PAPER = RGBDParams(
         recover_score_at_depth=False,
         recover_depth_min_score=-100.0,
         recover_first_model=False,
+        recover_same_place=False,
         vrv_surface_farther=False,
-        occluder_veto=False,
         score_failure=False,
         search_at_vrv=False,
         ct_reset_frames=0,
         fuse_vrv=False,
         vrv_surface_check=False,
+        near_gate_m=0.3,  # = depth_gate_m: the symmetric gate
         report_recovering=False,
         coast_frames=0,
         max_box_readings=0,  # every pixel of the box, as the paper's histogram

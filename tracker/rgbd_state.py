@@ -57,13 +57,13 @@ class FusionState:
     depth_at_loss: float | None
     scale: float
     """Box size / the initial box size, as last applied."""
-    occluder_gap_m: float = 0.0
-    """How far in front of the target's surface a reading is another surface (``occluder_veto``), from frame 0."""
     first_model: Model | None = None
     """CT's classifier (μ+, σ+, μ−, σ−) as learnt on the first frame: never updated, so nothing that covered the
     target later is in it (``recover_first_model``)."""
     first_ref_score: float | None = None
     """The first-frame classifier's response at the initial box: ``first_model``'s reference."""
+    prev_evidence_xy: XY | None = None
+    """Where the previous frame's recovery test looked (its result), while lost: ``recover_same_place``."""
 
 
 @dataclass(frozen=True, eq=False)

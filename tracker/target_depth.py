@@ -5,8 +5,7 @@
   moving search region, so the same surface lands in different grey bins from frame to frame.
   Centred on the smoothed depth, so a target moving in depth keeps its histogram.
 * :func:`profile` — the recovery test's measure: the histogram on a grid centred on the box's own
-  target-depth surface, so a target back a few centimetres nearer keeps its profile; readings in
-  front of that surface (an occluder still covering part of the box) can be left out.
+  target-depth surface, so a target back a few centimetres nearer keeps its profile.
 * :func:`fill` — the fraction of a box's readings at the target's depth.
 * :func:`densest_boxes` — where in the frame the most readings at the target's depth are: neither
   tracker looks where an occluder uncovers the target, the target's depth does.
@@ -73,19 +72,32 @@ def s_hist_hist(depth_m: np.ndarray, box: BoxXYWH, z: float | None, params: Feed
 
 
 def at_target_depth(values: np.ndarray, z: float, params: FeedbackParams) -> np.ndarray:
-    """Mask of the readings within ``depth_gate_m`` of the target depth ``z``."""
-    return np.abs(values - np.float32(z)) < params.depth_gate_m
+    """Mask of the readings at the target depth ``z``: less than ``near_gate_m`` in front of it and less than
+    ``depth_gate_m`` behind it."""
+    if params.near_gate_m >= params.depth_gate_m:
+        return np.abs(values - np.float32(z)) < params.depth_gate_m
+    behind = values - np.float32(z)
+    return (behind < params.depth_gate_m) & (-behind < params.near_gate_m)
+
+
+def near_target(depth: float, z: float, params: FeedbackParams) -> bool:
+    """One depth at the target depth ``z`` (as :func:`at_target_depth`)."""
+    return -params.near_gate_m < depth - z < params.depth_gate_m
 
 
 def nearer_than_target(depth: float | None, z: float | None, params: FeedbackParams) -> bool:
-    """``depth`` is ``depth_gate_m`` or more in front of the target depth ``z`` (an occluder's)."""
-    return depth is not None and z is not None and depth <= z - params.depth_gate_m
+    """``depth`` is ``near_gate_m`` or more in front of the target depth ``z`` (an occluder's)."""
+    return depth is not None and z is not None and depth <= z - params.near_gate_m
+
+
+def farther_than_target(depth: float | None, z: float | None, params: FeedbackParams) -> bool:
+    """``depth`` is ``depth_gate_m`` or more behind the target depth ``z`` (the background's)."""
+    return depth is not None and z is not None and z <= depth - params.depth_gate_m
 
 
 def profile(depth_m: np.ndarray, box: BoxXYWH, z: float | None, params: FeedbackParams) -> np.ndarray | None:
     """The box's depth histogram on a grid centred on its own target-depth surface (the median of its
-    readings within ``depth_gate_m`` of ``z``). With ``profile_ignore_nearer`` readings more than
-    ``depth_gate_m`` in front of that surface are left out. None without a target depth, or when
+    readings at the target depth ``z``). None without a target depth, or when
     fewer than ``recover_fill_min`` of the box's readings are near it: a box that is mostly occluder
     or background is no evidence of the target."""
     if z is None:
@@ -95,8 +107,6 @@ def profile(depth_m: np.ndarray, box: BoxXYWH, z: float | None, params: Feedback
     if near.size == 0 or near.size < params.recover_fill_min * readings.size:
         return None
     surface = median(near)
-    if params.profile_ignore_nearer:
-        readings = readings[readings > np.float32(surface - params.depth_gate_m)]
     bins = n_bins(params)
     # The surface's depth at the middle of a bin, not on an edge, where noise would split it in two.
     lo = surface - params.hist_bin_m * (bins // 2 + 0.5)
@@ -121,7 +131,7 @@ def densest_boxes(
     if z is None:
         return []
     if depth_m.dtype == np.float32:  # the same pixels as at_target_depth, in one pass (tracker.depth.within_gate)
-        mask = within_gate(depth_m, z, params.depth_gate_m)
+        mask = within_gate(depth_m, z, params.depth_gate_m, params.near_gate_m)
     else:
         mask = at_target_depth(depth_m, z, params).astype(np.uint8)
     w, h = (max(1, int(round(v))) for v in box_wh)
