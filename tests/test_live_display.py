@@ -32,6 +32,8 @@ class _Client:
         self.sent: list = []
         self.scene = SimpleNamespace(_websock_interface=SimpleNamespace(queue_message=self.sent.append),
                                      on_rect_select=lambda: (lambda fn: fn), on_click=lambda: (lambda fn: fn))
+        # The page answers the pacer's round trip at once (a quick browser).
+        self.local_storage = SimpleNamespace(get_item=lambda key, timeout=None: None)
 
     def add_notification(self, *args, **kwargs):
         return SimpleNamespace(remove=lambda: None)
@@ -192,3 +194,30 @@ def test_the_floor_plane_fitted_to_the_frames_depth_anchored_by_the_four_points(
     for u, v in [(70.5, 50.5), (10.5, 110.5)]:  # other floor pixels land on their floor coordinates
         p = back_project(np.array([u]), np.array([v]), np.array([1.5]), K)[0]
         assert calib.to_floor_xyz(p) == pytest.approx(typed(u, v), abs=1e-3)
+
+
+def test_a_tab_whose_browser_is_busy_is_sent_the_newest_frame_when_it_has_taken_the_last(tabs):
+    # A loaded page applied every frame pushed to it and had no time left for a drag (docs/experiments.md,
+    # "Live tab: drags under load"): each tab is sent the next frame only once its page answered the round trip
+    # after the last; the frames that came meanwhile are counted in its status, the other tabs get every frame.
+    import threading
+
+    display, panels = tabs
+    busy, quick = panels[0], panels[1]
+    answer = threading.Event()
+    busy.view.client.local_storage = SimpleNamespace(get_item=lambda key, timeout=None: answer.wait(60))
+    frames = [_frame() for _ in range(4)]
+    display.offer(frames[0])  # the first image of a canvas size goes at once
+    wait_for(lambda: busy.view.client.sent and quick.view.client.sent, "the first frame in both tabs", 20)
+    for k, f in enumerate(frames[1:], start=2):
+        display.offer(f)
+        wait_for(lambda k=k: len(quick.view.client.sent) == k, f"frame {k} in the quick tab", 20)
+    assert len(busy.view.client.sent) == 2  # the second is in flight, the third and fourth wait
+    assert busy.pacer.replaced == 1 and quick.pacer.replaced == 0
+    assert busy._geometry[2] is frames[1]  # noqa: SLF001 - drags map through the image the page has
+    answer.set()
+    wait_for(lambda: len(busy.view.client.sent) == 3, "the newest frame once the page answered", 20)
+    assert busy._geometry[2] is frames[3]  # noqa: SLF001
+    st = ServiceStatus("replay:x", "streaming", None, None, None, None)
+    busy.show_status(st, display.not_drawn)
+    assert busy._latency  # noqa: SLF001 - the page's answers time the frame-to-screen latency

@@ -7,12 +7,25 @@ that size (a room of viewers on one screen size costs one encode a frame, not on
 a frame that arrives while the last one is still being sent replaces it (counted as "not drawn"), so
 neither a slow browser nor the JPEG encoding can hold the tracker up. The tabs' widgets, the floor
 calibration and ``on_serve`` are :mod:`app.web.live_panel`'s.
+
+Each tab is sent frames through its own :class:`BrowserPacer`: no faster than its browser takes them.
+viser pushes every message to the browser at once and the page applies them on its one main thread,
+which also handles the mouse; on a loaded machine with software WebGL a stream sent at the camera's
+rate kept that thread busy all the time, and a box dragged on the image reached the server 6 to 49 s
+later, or not within a minute (docs/experiments.md, "Live tab: drags under load"). The pacer sends a
+frame, then two small round trips that the page answers only after it has applied everything before
+them (``client.local_storage.get_item``, handled in order with the image; the second one after the
+page's next frame, in which it drew the image), then rests as long as that took before the next frame:
+the stream leaves about half of the page's time to the user. On a quick machine the round trips take a
+few ms and the rate is the camera's.
 """
 
 from __future__ import annotations
 
+import collections
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -34,6 +47,10 @@ COLOUR_FLOOR_MARK = (255, 0, 255)  # BGR: magenta marks where floor points were 
 #: How often the status lines are refreshed, s (frames are sent as they come).
 STATUS_PERIOD_S = 0.25
 JPEG_QUALITY = 80
+#: How long a tab's browser may take to apply a frame before the pacer sends it the next one anyway, s.
+ACK_TIMEOUT_S = 3.0
+#: The round trips kept for the status's "browser takes" figure.
+ACK_WINDOW = 16
 
 
 @dataclass(frozen=True)
@@ -80,6 +97,77 @@ def background_message(image_rgb: np.ndarray, jpeg_quality: int = JPEG_QUALITY) 
     if not ok:
         raise ValueError(f"cannot JPEG-encode a live image of shape {image_rgb.shape}")
     return _messages.BackgroundImageMessage(format="jpeg", rgb_data=jpeg.tobytes(), depth_data=None)
+
+
+class BrowserPacer:
+    """One tab's sender: the newest frame offered goes out when the tab's browser has taken the last one
+    and rested as long as that took (see the module docstring); frames offered meanwhile are replaced.
+
+    ``send`` queues a frame's message to the tab (False: the tab is not showing the stream any more);
+    ``probe(timeout_s)`` is the round trip through the page's message queue (raises TimeoutError if the
+    page did not answer in time, anything else once the tab has gone); ``taken(image, when)`` is called
+    once the page has taken ``image``, with the ``time.perf_counter()`` of its first answer (it had applied
+    the image then).
+    """
+
+    def __init__(self, send: Callable[[LiveImage], bool], probe: Callable[[float], Any],
+                 taken: Callable[[LiveImage, float], None], name: str = "live-pacer") -> None:
+        self._send, self._probe, self._taken = send, probe, taken
+        self.replaced = 0
+        """Frames this tab was not sent: a newer one came while its browser was still busy."""
+        self.round_trips_ms: collections.deque[float] = collections.deque(maxlen=ACK_WINDOW)
+        self._cv = threading.Condition()
+        self._pending: LiveImage | None = None
+        self._closed = False
+        self._thread = threading.Thread(target=self._body, name=name, daemon=True)
+        self._thread.start()
+
+    def offer(self, image: LiveImage) -> None:
+        """The newest frame for this tab; O(1), never waits for the browser."""
+        with self._cv:
+            if self._pending is not None:
+                self.replaced += 1
+            self._pending = image
+            self._cv.notify()
+
+    def send_now(self, image: LiveImage) -> None:
+        """Send ``image`` at once, busy page or not (its layout changed: the image on screen is stretched
+        to a canvas it was not drawn for); a frame waiting for the page is dropped."""
+        with self._cv:
+            if self._pending is not None:
+                self.replaced += 1
+            self._pending = None
+        self._send(image)
+
+    def _body(self) -> None:
+        while True:
+            with self._cv:
+                self._cv.wait_for(lambda: self._pending is not None or self._closed)
+                if self._closed:
+                    return
+                image, self._pending = self._pending, None
+            assert image is not None
+            t0 = time.perf_counter()
+            if not self._send(image):
+                continue
+            try:
+                self._probe(ACK_TIMEOUT_S)  # the page has applied the image (its decode has begun)
+                applied = time.perf_counter()
+                self._probe(ACK_TIMEOUT_S)  # ... and has had a frame since, in which it drew the image
+            except TimeoutError:
+                continue  # a stalled page: the next frame goes anyway (it replaces this one there)
+            except Exception:  # noqa: BLE001 - the tab has gone; it is removed on disconnect
+                return
+            now = time.perf_counter()
+            self.round_trips_ms.append((now - t0) * 1e3)
+            self._taken(image, applied)
+            with self._cv:  # the page's rest: as long as it took to take this frame
+                self._cv.wait_for(lambda: self._closed, timeout=now - t0)
+
+    def close(self) -> None:
+        with self._cv:
+            self._closed = True
+            self._cv.notify()
 
 
 class LiveDisplay:
@@ -138,8 +226,7 @@ class LiveDisplay:
                 poked, self._poked = self._poked, False
                 panels = self.panels
             if lf is not None:
-                for ms in self.show(lf, panels):
-                    self.samples_ms[lf.box is not None or lf.state != WAITING].append(ms)
+                self.show(lf, panels)
             now = time.perf_counter()
             if poked or now - last_status >= STATUS_PERIOD_S:
                 status = self.service.status()
@@ -147,31 +234,34 @@ class LiveDisplay:
                     p.show_status(status, self.not_drawn, self.last)
                 last_status = now
 
-    def show(self, lf: LiveFrame, panels: list[LivePanel]) -> list[float]:
-        """Draw ``lf`` once per canvas size among the tabs showing the stream, encode it once, send those
-        bytes to each of them; the frame-to-screen latencies, ms."""
+    def taken(self, image: LiveImage, ms: float) -> None:
+        """A tab's browser took ``image``, ``ms`` after the camera gave its frame (for the exit line)."""
+        self.samples_ms[image.frame.box is not None or image.frame.state != WAITING].append(ms)
+
+    def show(self, lf: LiveFrame, panels: list[LivePanel]) -> None:
+        """Draw ``lf`` once per canvas size among the tabs showing the stream, encode it once, offer those
+        bytes to each of them (each tab's pacer sends them when its browser is ready)."""
         by_size: dict[tuple[float, float], list[LivePanel]] = {}
         for p in panels:
             if p.showing:
                 by_size.setdefault(p.view.canvas_wh, []).append(p)
         if not by_size:
-            return []
+            return
         depth_vis = render.colourise_depth(lf.frame.depth_m, lf.frame.colour_bgr.shape[:2])
         self.last = lf
         marks = tuple(self.floor_points)
-        out = []
         for canvas_wh, group in by_size.items():
             shown = LiveImage.draw(lf, depth_vis, canvas_wh, marks)
             for p in group:
-                ms = p.send(shown)
-                if ms is not None:
-                    out.append(ms)
-        return out
+                p.offer(shown)
 
     def close(self) -> None:
         with self._cv:
             self._closed = True
             self._cv.notify()
+            panels = self.panels
+        for p in panels:
+            p.pacer.close()
         self._thread.join(5.0)
 
     def report(self) -> str | None:

@@ -9,10 +9,11 @@ newest frame once per canvas size and sends it to every tab showing the stream, 
 is each tab's widgets, the floor-calibration fold, the status lines and ``on_serve``.
 
 **Frame-to-screen latency** (shown per tab): from the moment the host received the frame from the
-camera (``CapturedFrame.received_s``) to the moment its image — tracked, drawn, JPEG-encoded — was
-handed to this tab's websocket. It covers the capture hand-off, the tracker's step, the wait for the
-display thread, drawing and encoding. It does not cover the network or the browser's decode and paint
-(a few ms on loopback; more on a remote viewer's link), nor the sensor's own exposure and USB
+camera (``CapturedFrame.received_s``) to the moment this tab's page had taken its image — tracked,
+drawn, JPEG-encoded, sent, and applied by the page (its answer to the round trip that follows the
+image, see :class:`~app.web.live_display.BrowserPacer`). It covers the capture hand-off, the tracker's
+step, the display thread, drawing, encoding, the network both ways and the page's message queue; not
+the browser's JPEG decode and paint after that (a few ms), nor the sensor's own exposure and USB
 transfer before the host got the frame.
 
 **Floor calibration** (robot guidance, issue #18 §3): *Pick 4 floor points*, click four points of the
@@ -36,7 +37,6 @@ import collections
 import functools
 import sys
 import threading
-import time
 import weakref
 from pathlib import Path
 from typing import Any
@@ -47,7 +47,7 @@ from app.live.service import LiveFrame, LiveService, ServiceStatus
 from app.tuning.access import for_editors
 from app.web import render
 from app.web.context import PANELS, AppContext, ClientView, Panel, PanelSpec, register_panel
-from app.web.live_display import LiveDisplay, LiveImage
+from app.web.live_display import BrowserPacer, LiveDisplay, LiveImage
 from sessions.floor import FloorHomography, FloorPlane
 from tracker.feedback import ROWS_BY_ID
 
@@ -88,7 +88,7 @@ def floor_line(st: ServiceStatus, last: LiveFrame | None) -> str:
 
 
 def status_markdown(st: ServiceStatus, latency: tuple[float, float] | None, not_drawn: int,
-                    last: LiveFrame | None = None) -> str:
+                    last: LiveFrame | None = None, busy: int = 0) -> str:
     """The Live tab's status: source and phase, state and Table 1 row, rates, skips, latency, floor
     position, recording."""
     live = st.live
@@ -101,12 +101,13 @@ def status_markdown(st: ServiceStatus, latency: tuple[float, float] | None, not_
         if table_row is not None:  # what the row measured and did, as Table 1 prints it
             lines.append(f"Row {live.row}: {table_row.text}")
         lines.append(f"Skipped **{live.skipped}** frame(s) while the tracker was busy (it always takes the newest) · "
-                     f"source dropped {live.source_dropped} · not drawn {not_drawn}")
+                     f"source dropped {live.source_dropped} · not drawn {not_drawn}"
+                     + (f" · {busy} not sent here (this browser was still busy)" if busy else ""))
     if latency is not None:
         tracker = ("" if live is None or live.latency_ms != live.latency_ms
                    else f"; {live.latency_ms:.0f} ms of it to the tracker's result")
         lines.append(f"Frame-to-screen latency **{latency[0]:.0f} ms** (max {latency[1]:.0f} ms, last "
-                     f"{LATENCY_WINDOW_S:g} s): camera frame received → tracked → image sent to this browser"
+                     f"{LATENCY_WINDOW_S:g} s): camera frame received → tracked → image taken by this browser"
                      f"{tracker}")
     if live is not None and live.frame >= 0:
         lines.append(floor_line(st, last))
@@ -135,6 +136,7 @@ class LivePanel(Panel):
         self._latency: collections.deque[tuple[float, float]] = collections.deque()
         self._geometry: tuple[render.View, render.Letterbox, LiveFrame] | None = None  # of the image on screen
         self._send_lock = threading.Lock()
+        self.pacer = BrowserPacer(self.send, self._round_trip, self._taken, name=f"live-pacer-{view.author}")
         self.start = self.stop = self.record = self.stop_record = self.open_saved = self.name = None
         self.save_floor: Any = None
         self.save_plane: Any = None
@@ -184,24 +186,40 @@ class LivePanel(Panel):
         elif self.view.canvas_owner == TAB:
             self.view.release_canvas()
 
-    def send(self, shown: LiveImage) -> float | None:
-        """Send a drawn and encoded frame to this tab; the frame-to-screen latency, ms (None: not shown here)."""
+    def offer(self, shown: LiveImage) -> None:
+        """A drawn and encoded frame for this tab: through its pacer, or at once if it is drawn for another
+        canvas size than the image on screen (the first frame, a resized window)."""
+        if self._geometry is None or self._geometry[1] != shown.letterbox:
+            self.pacer.send_now(shown)
+        else:
+            self.pacer.offer(shown)
+
+    def send(self, shown: LiveImage) -> bool:
+        """Queue a drawn and encoded frame to this tab (its pacer calls this); False: not shown here."""
         if not self.showing:
-            return None
+            return False
         try:
             with self._send_lock:
+                if self._geometry is not None and shown.frame.frame.received_s < self._geometry[2].frame.received_s:
+                    return False  # the pacer's frame is older than one sent meanwhile (send_now)
                 # The message viser's set_background_image would build, from bytes encoded once for
                 # every tab of this canvas size (viser 1.1 has no public call taking encoded bytes).
                 self.view.client.scene._websock_interface.queue_message(shown.message)  # noqa: SLF001
+                self._geometry = (shown.view, shown.letterbox, shown.frame)
         except Exception:  # noqa: BLE001 - the tab has gone; it is removed on disconnect
-            return None
-        sent = time.perf_counter()
-        self._geometry = (shown.view, shown.letterbox, shown.frame)
-        ms = (sent - shown.frame.frame.received_s) * 1e3
-        self._latency.append((sent, ms))
-        while self._latency and self._latency[0][0] < sent - LATENCY_WINDOW_S:
-            self._latency.popleft()
-        return ms
+            return False
+        return True
+
+    def _round_trip(self, timeout_s: float) -> None:
+        """Returns once the page has applied every message sent before (it answers in order)."""
+        self.view.client.local_storage.get_item("ctrack-live-ack", timeout=timeout_s)
+
+    def _taken(self, shown: LiveImage, when: float) -> None:
+        ms = (when - shown.frame.frame.received_s) * 1e3
+        self.display.taken(shown, ms)
+        self._latency.append((when, ms))
+        while len(self._latency) > 1 and self._latency[0][0] < when - LATENCY_WINDOW_S:
+            self._latency.popleft()  # the newest stays: a slow page still shows its last figure
 
     # -- floor calibration ----------------------------------------------------------------------------
     def _floor_gui(self, gui: Any) -> None:
@@ -306,7 +324,7 @@ class LivePanel(Panel):
     def show_status(self, st: ServiceStatus, not_drawn: int, last: LiveFrame | None = None) -> None:
         lat = [ms for _, ms in self._latency]
         latency = (float(np.median(lat)), max(lat)) if lat else None
-        text = status_markdown(st, latency, not_drawn, last)
+        text = status_markdown(st, latency, not_drawn, last, self.pacer.replaced)
         try:
             if self.status.content != text:
                 self.status.content = text
@@ -337,6 +355,7 @@ class LivePanel(Panel):
         self.show_live.value = False  # fires on_update: the canvas shows the session's frames
 
     def close(self) -> None:
+        self.pacer.close()
         self.display.remove(self)
 
 

@@ -65,23 +65,36 @@ def _drag(page, x0: float, y0: float, x1: float, y1: float, frame_w: int = 640, 
     page.mouse.up()
 
 
+def _target_in_view(page, gt):
+    """The GT box of the frame the status names while streaming (None: not streaming, or the target hidden).
+    One read of the status: two reads may see two different lines (the status changes 4 times a second)."""
+    text = _status(page)
+    if "Live: ended" in text:  # a loaded machine took long to get here: play the replay again
+        page.get_by_role("button", name="Start stream", exact=True).click()
+    m = re.search(r"frame (\d+)", text)
+    return "Live: streaming" in text and m is not None and gt[int(m.group(1))].box_xywh
+
+
 def _draw_the_target(page, scene: Path, attempts: int = 3) -> None:
-    """Drag the target's GT box of the frame on screen until the tracker takes it. In two fresh-clone CI runs
-    under heavy load (two full suites on 2 cores) one drag was never taken (no state change in 60 s; cause
-    not found, see the stop note of 2026-12-17); a person would drag again, so the test does, and says so."""
+    """Drag the target's GT box of the frame on screen until the tracker takes it. Under heavy load the page
+    was kept busy by the stream and a drag took up to a minute to reach the server (the pacer of
+    app/web/live_display.py is the fix; docs/experiments.md, "Live tab: drags under load"); a drag made just as
+    the replay ends is refused ("the stream is not running"). A person would drag again, so the test does, and
+    says why on stderr."""
     from sessions.readers import open_sequence
 
     gt = open_sequence(scene).ground_truth
     for attempt in range(1, attempts + 1):
         # A frame on which the target is in view (the scene hides it behind an occluder for a while).
-        box = wait_for(lambda: _streaming(page) and gt[int(re.search(r"frame (\d+)", _status(page)).group(1))].box_xywh,
-                       "a streamed frame with the target in view", 120)
+        box = wait_for(lambda: _target_in_view(page, gt), "a streamed frame with the target in view", 120)
         _drag(page, box.x, box.y, box.x + box.w, box.y + box.h)
         try:
-            wait_for(lambda: re.search(r"State (tracking|lost|recovering)", _status(page)), "the tracker's state", 25)
+            wait_for(lambda: re.search(r"State (tracking|lost|recovering)", _status(page)), "the tracker's state", 60)
             return
         except AssertionError:
-            print(f"live e2e: drag {attempt} of {attempts} was not taken within 25 s", file=sys.stderr)
+            toasts = page.locator(".mantine-Notification-root").all_inner_texts()
+            print(f"live e2e: drag {attempt} of {attempts} was not taken within 60 s; status {_status(page)!r}; "
+                  f"toasts {toasts!r}", file=sys.stderr)
     raise AssertionError(f"none of {attempts} drawn boxes started the tracker")
 
 
