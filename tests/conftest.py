@@ -10,6 +10,8 @@ it) it fails instead, so CI cannot pass by silently skipping them.
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -23,6 +25,27 @@ OTB_NAMES = ("Coke", "Couple", "Suv", "Deer", "Crossing", "Football1")
 PTB_ANNOTATIONS = SHARED_DATA / "ptb_annotations_only"
 UVA_RGBD = SHARED_DATA / "rgbd" / "uva_cv2_person_turntable"
 REQUIRE_SHARED_ENV = "CTRACK_REQUIRE_SHARED"
+
+
+_DECODE_CACHE_ENV = "CTRACK_DECODE_CACHE"
+_own_decode_cache: Path | None = None
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """The readers keep decoded images on disk (sessions/readers/_decoded.py, default under ~/.cache): a test
+    run gets a folder of its own, removed at its end, so it neither fills the user's cache nor reads what an
+    earlier run left there. Set here, before any test, so the servers and Dask workers tests start see it too.
+    A ``CTRACK_DECODE_CACHE`` already set is left as it is."""
+    global _own_decode_cache
+    if _DECODE_CACHE_ENV not in os.environ:
+        _own_decode_cache = Path(tempfile.mkdtemp(prefix="ctrack-test-decoded-"))
+        os.environ[_DECODE_CACHE_ENV] = str(_own_decode_cache)
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    if _own_decode_cache is not None:
+        shutil.rmtree(_own_decode_cache, ignore_errors=True)
+        os.environ.pop(_DECODE_CACHE_ENV, None)
 
 
 def shared_missing_reason() -> str | None:

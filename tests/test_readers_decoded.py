@@ -100,3 +100,9 @@ def test_bad_budget_is_one_line(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("CTRACK_DECODE_CACHE_MB", "lots")
     with pytest.raises(ValueError, match="CTRACK_DECODE_CACHE_MB: expected a number of megabytes, got 'lots'"):
         _decoded.budget_bytes()
+
+
+def test_a_test_run_keeps_its_decoded_images_out_of_the_users_cache():
+    """tests/conftest.py gives each run a folder of its own (the default is under ~/.cache)."""
+    here = _decoded.folder().resolve()
+    assert Path.home().resolve() / ".cache" not in [here, *here.parents]
