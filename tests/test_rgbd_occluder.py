@@ -92,14 +92,14 @@ def test_a_surface_nearer_than_near_gate_is_not_the_targets_depth_a_farther_one_
     0.2 m behind it still counts as the target's depth, and with near_gate_m = depth_gate_m the gate is symmetric."""
     from tracker import target_depth as td
 
-    fb = FeedbackParams()
+    fb = FeedbackParams(near_gate_m=0.2)
     assert fb.near_gate_m < 0.25 < fb.depth_gate_m
     values = np.array([1.25, 1.4, 1.5, 1.7], np.float32)
     assert td.at_target_depth(values, 1.5, fb).tolist() == [False, True, True, True]
     assert td.nearer_than_target(1.25, 1.5, fb) and not td.farther_than_target(1.7, 1.5, fb)
     symmetric = dataclasses.replace(fb, near_gate_m=fb.depth_gate_m)
     assert td.at_target_depth(values, 1.5, symmetric).tolist() == [True, True, True, True]
-    tracker, _, depth = _tracker()
+    tracker, _, depth = _tracker(near_gate_m=0.2)
     book = depth.copy()
     book[30:90, 50:110] = 1.25  # lying over the whole target
     on_book = _vrv_at((80.0, 60.0), 1.25)

@@ -251,10 +251,11 @@ class FeedbackParams:
         "target's depth' elsewhere.",
     )
     near_gate_m: float = param(
-        0.2, unit="m", lo=0.01, hi=10.0, step=0.01, symbol="", group="scale",
+        0.3, unit="m", lo=0.01, hi=10.0, step=0.01, symbol="", group="scale",
         doc="Beyond the paper: how far *in front of* the target's depth a reading may be and still be 'at the "
         "target's depth' (depth_gate_m is the bound behind it). A target cannot come nearer by more between trusted "
-        "frames; a board or a book lying on it can. Equal to depth_gate_m: the symmetric gate.",
+        "frames; a board or a book lying on it can. Equal to depth_gate_m (the default): the symmetric gate. 0.2 gained on "
+        "train but loses the robot demo (docs/experiments.md, round 3).",
     )
     scale_min: float = param(
         0.3, unit="×", lo=0.05, hi=1.0, step=0.05, symbol="", group="scale",

@@ -50,7 +50,8 @@ docs in :class:`tracker.feedback.FeedbackParams` say what each does):
   nearly empty of the target's depth, is a failure (an exit through an edge otherwise keeps reporting the edge).
 * **Two appearance models vote** (``recover_first_model``, :mod:`tracker.recovery`): the first frame's classifier
   can vouch for a depth-profile match the running one, contaminated before the loss, would veto.
-* **A nearer surface is not the target's depth** (``near_gate_m``, :func:`tracker.target_depth.at_target_depth`): a
+* **A nearer surface is not the target's depth** (``near_gate_m``, off by default: it loses the robot demo,
+  :func:`tracker.target_depth.at_target_depth`): a
   reading counts as the target's depth up to ``depth_gate_m`` behind it but only ``near_gate_m`` in front, so a board
   0.1–0.3 m in front, or a book laid over the object, is an occluder to every depth check (VR-V's surface, the
   smoothed depth, the occluder veto, the recovery), not the target.
