@@ -1,6 +1,6 @@
 """Benchmark of the Dask job engine (issue #17): speed-up of 2 workers over 1, and the overhead per job.
 
-    nice -n 10 .venv/bin/python scripts/bench_dask.py [--reps 3] [--seeds 4] [SEQ_DIR ...]
+    nice -n 10 .venv/bin/python scripts/bench_dask.py [--reps 3] [--seeds 4] [--tracker T] [SEQ_DIR|synth:... ...]
 
 1. Speed-up: ``ctrack table --trackers ct SEQS --seeds K --workers N`` (4 short OTB sequences × 6 seeds = 24 jobs by
    default), N = 1 and 2 interleaved ``--reps`` times; the time is the engine's own "jobs finished in" line
@@ -31,8 +31,8 @@ def load() -> str:
     return "load %.1f %.1f %.1f" % os.getloadavg()
 
 
-def table_time(seqs: list[str], seeds: int, workers: int) -> tuple[int, float, float]:
-    argv = [str(Path(sys.executable).parent / "ctrack"), "table", "--trackers", "ct", *seqs, "--seeds", str(seeds),
+def table_time(seqs: list[str], seeds: int, workers: int, tracker: str = "ct") -> tuple[int, float, float]:
+    argv = [str(Path(sys.executable).parent / "ctrack"), "table", "--trackers", tracker, *seqs, "--seeds", str(seeds),
             "--workers", str(workers), "--verbose"]
     out = subprocess.run(argv, capture_output=True, text=True, check=True)
     m = FINISHED.search(out.stderr)
@@ -63,6 +63,7 @@ def main() -> int:
     p.add_argument("sequences", nargs="*", default=[str(OTB / n) for n in NAMES])
     p.add_argument("--reps", type=int, default=3, help="interleaved speed-up reps (0: overhead only)")
     p.add_argument("--seeds", type=int, default=6)
+    p.add_argument("--tracker", default="ct", help="the tracker of the speed-up table (default ct)")
     p.add_argument("--overhead-jobs", type=int, default=200)
     args = p.parse_args()
     ratios = []
@@ -70,7 +71,7 @@ def main() -> int:
         times = {}
         for workers in (1, 2) if rep % 2 == 0 else (2, 1):
             before = load()
-            n, wall, work = table_time(args.sequences, args.seeds, workers)
+            n, wall, work = table_time(args.sequences, args.seeds, workers, args.tracker)
             times[workers] = wall
             print(f"rep {rep}: {n} jobs, {workers} worker(s): {wall:.1f} s wall, {work:.1f} s job time  [{before}]",
                   flush=True)
