@@ -104,6 +104,8 @@ def _decode(path: Path, frame: int, flags: int, what: str, listen: bool = True) 
     data = read_image_bytes(path, frame)
     # The same bytes decoded before come from the disk cache (sessions.readers._decoded); what is kept
     # there decoded cleanly, and damaged bytes are another key, so their errors are raised as below.
+    if not _decoded.enabled():  # off: no hashing of every frame's bytes for a key nothing will use
+        return _decode_bytes(path, frame, data, flags, what, listen)
     k = _decoded.key(data, flags)
     img = _decoded.get(k)
     if img is not None:

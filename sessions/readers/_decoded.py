@@ -76,6 +76,11 @@ def disabled() -> Iterator[None]:
             _off_everywhere -= 1
 
 
+def enabled() -> bool:
+    """Whether the cache is read and written here now (not inside :func:`disabled`, budget above 0)."""
+    return not _off_everywhere and budget_bytes() > 0
+
+
 def key(data: np.ndarray, flags: int) -> str:
     """The cache key of a file's bytes decoded with ``cv2.imdecode`` flags ``flags``."""
     return f"{hashlib.sha256(np.ascontiguousarray(data).data).hexdigest()[:40]}-{flags}"
@@ -87,7 +92,7 @@ def _path(root: Path, k: str) -> Path:
 
 def get(k: str) -> np.ndarray | None:
     """The image stored under ``k``, or None (not stored, unreadable, or the cache is off)."""
-    if _off_everywhere or budget_bytes() == 0:
+    if not enabled():
         return None
     try:
         img = np.load(_path(folder(), k), allow_pickle=False)
