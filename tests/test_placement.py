@@ -26,6 +26,34 @@ def test_each_sequence_goes_to_one_worker_and_the_jobs_are_balanced():
     assert Counter(placed) == {"tcp://a": 12, "tcp://b": 12}
 
 
+def test_jobs_are_balanced_by_their_cost_not_their_count():
+    """Four sequences of different lengths × 6 seeds (the Dask bench's table): by job counts one worker got
+    Couple + Crossing, 64 % of the frames; by frames each gets about half and sequences stay whole but one."""
+    frames = {"Couple": 140, "Deer": 71, "Crossing": 120, "Football1": 74}
+    keys = [s for s in frames for _ in range(6)]
+    costs = [frames[k] for k in keys]
+    placed = Placement().place(keys, TWO, costs)
+    work = Counter()
+    for w, c in zip(placed, costs):
+        work[w] += c
+    assert max(work.values()) - min(work.values()) <= max(frames.values())  # within one job
+    assert sum(len(ws) - 1 for ws in _by_sequence(keys, placed).values()) <= 1  # at most one sequence split
+    by_count = Placement().place(keys, TWO)
+    work_by_count = Counter()
+    for w, c in zip(by_count, costs):
+        work_by_count[w] += c
+    assert max(work_by_count.values()) - min(work_by_count.values()) > max(frames.values())
+
+
+def test_a_finished_job_gives_back_its_cost():
+    p = Placement()
+    placed = p.place(["A", "B"], TWO, [100, 10])
+    p.finished(placed[0], 100)
+    assert p.load[placed[0]] == 0 and p.load[placed[1]] == 10
+    with pytest.raises(ValueError, match="2 jobs but 1 costs"):
+        p.place(["A", "B"], TWO, [1])
+
+
 def test_later_batches_follow_the_sequences_to_their_workers():
     """A tune submits one trial (every sequence) at a time: each trial's jobs go where the last ones went."""
     p = Placement()

@@ -143,6 +143,13 @@ class Engine:
             except (OSError, RuntimeError, TimeoutError) as err:
                 raise EngineError(f"cannot start a local Dask cluster of {n} workers ({_one_line(err)})") from None
             self.client = Client(self.cluster, set_as_default=False)
+            wait_s = max(self.connect_timeout, 60.0)
+            try:  # every worker registered, and the client's copy of the worker list says so: the first batch
+                self.client.wait_for_workers(n, timeout=wait_s)  # is placed over all of them
+            except (OSError, TimeoutError):
+                joined = len(self.client.scheduler_info().get("workers", {}))
+                self.close()
+                raise EngineError(f"only {joined} of {n} local Dask workers started within {wait_s:g} s") from None
             where = f"a local cluster of {n} worker process{'es' if n != 1 else ''}"
         else:
             try:
@@ -214,8 +221,8 @@ class Engine:
         batch, self._queued = self._queued, []
         workers = {addr: int(w.get("nthreads", 1) or 1)
                    for addr, w in self.client.scheduler_info().get("workers", {}).items()}
-        where = self._placement.place([job.sequence.decoded_key for job, _, _ in batch], workers) if workers \
-            else [None] * len(batch)
+        where = self._placement.place([job.sequence.decoded_key for job, _, _ in batch], workers,
+                                      [_cost(job) for job, _, _ in batch]) if workers else [None] * len(batch)
         for (job, tag, attempt), worker in zip(batch, where):
             future = self.client.submit(run_job, job, key=f"ctrack-job-{uuid.uuid4().hex}", pure=False, retries=0,
                                         workers=None if worker is None else [worker], allow_other_workers=True)
@@ -253,7 +260,7 @@ class Engine:
                     future = ready.popleft()
                     job, tag_of, attempt, worker = self._futures.pop(future)
                     if worker is not None:
-                        self._placement.finished(worker)
+                        self._placement.finished(worker, _cost(job))
                     done = self._collect(future, job, tag_of, attempt)
                     if done is None:  # resubmitted after a lost worker
                         continue
@@ -314,6 +321,11 @@ def _preload_forkserver() -> None:
 
     ctx = get_mp_context()  # under "forkserver": distributed sets its own (longer) preload list first
     ctx.set_forkserver_preload(["distributed", "app.jobs.preload"])
+
+
+def _cost(job: Job) -> float:
+    """A job's work for the placement: its sequence's frames (1 when the reference does not say)."""
+    return float(job.sequence.length or 1)
 
 
 def _ctrack_environment() -> dict[str, str]:

@@ -76,7 +76,8 @@ def resolve(specs: list[str], *, home: Path | None, frames: int | None = None,
             if spec.startswith(SYNTH_PREFIX) or (not spec.startswith(SESSION_PREFIX) and Path(spec).is_dir()):
                 seq = open_sequence_arg(spec, frames=frames)
                 seq.first_box()  # a sequence without any GT box cannot be scored
-                refs.append(SequenceRef(seq.name, spec, frames=frames if spec.startswith(SYNTH_PREFIX) else None))
+                refs.append(SequenceRef(seq.name, spec, frames=frames if spec.startswith(SYNTH_PREFIX) else None,
+                                        length=len(seq)))
                 if on_open is not None:
                     on_open(refs[-1], seq)
                 continue
@@ -105,7 +106,7 @@ def session_ref(store: Store, name: str) -> SequenceRef:
         raise ValueError(f"session {name!r} has no annotated box ({len(annotations)} labelled frames): "
                          "nothing to start a tracker from or score it on")
     return SequenceRef(name, info.sequence_path, format=info.sequence_format, session=name, gt=tuple(gt),
-                       gt_revision=revision)
+                       gt_revision=revision, length=info.frame_count)
 
 
 def with_tuned_preset(spec: TrackerSpec, name: str) -> TrackerSpec:

@@ -35,7 +35,8 @@ class SequenceRef:
     """How a worker opens a sequence: ``path`` is a folder or ``synth:NAME[:SEED]``.
 
     For a store session, ``session`` names it and ``gt`` carries its annotations (the store's GT
-    replaces the folder's own); ``frames`` is the frame count of a synthetic scenario."""
+    replaces the folder's own); ``frames`` is the frame count of a synthetic scenario. ``length`` is the
+    frame count the client saw when it opened the sequence: what the engine weighs a job's work by."""
 
     name: str
     path: str
@@ -44,6 +45,7 @@ class SequenceRef:
     session: str | None = None
     gt: tuple[GroundTruth, ...] | None = None
     gt_revision: int | None = None
+    length: int | None = None
 
     @property
     def source(self) -> str:
