@@ -119,6 +119,20 @@ def test_a_refused_action_is_a_notification_not_a_failed_save(panels) -> None:
     assert any(n[0] == "Not saved" and "no box to flag occluded" in n[1] for n in view.client.notes)
 
 
+def test_playback_sends_the_next_frame_only_once_the_page_took_the_last(panels) -> None:
+    """viser queues whatever is sent: playing faster than a busy page (or a slow link) takes frames would
+    fill its queue, and the user's own clicks would wait behind it. The page here takes 0.1 s a frame,
+    three frame periods: playback skips frames instead, and never has two on their way."""
+    view, player, _ = panels
+    page = view.client.local_storage
+    page.answer_s = 0.1
+    player.toggle_play()
+    wait(lambda: not player.playing, "the end of playback", timeout_s=60)
+    assert view.index == N - 1  # it played to the end, in real time
+    assert page.most_untaken == 1 and page.round_trips >= 1
+    assert len(view.client.scene.images) < N  # frames were skipped, not queued
+
+
 def test_stepping_latency_is_kept_apart_from_playback_frames(view: ClientView) -> None:
     view.set_canvas(2.0 * W, float(H))
     stats = view.ctx.latency

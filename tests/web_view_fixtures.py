@@ -4,6 +4,7 @@ viser, and the player and annotation panels on a real viser server's GUI."""
 
 from __future__ import annotations
 
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -31,19 +32,40 @@ def depth_image(i: int = 0) -> np.ndarray:
     return d
 
 
-class Scene:
+class LocalStorage:
+    """The page's side of the tab's round trips (``ClientView.page_round_trip``): each answer comes
+    ``answer_s`` after the ask, and by then the page has taken every image sent before it."""
+
     def __init__(self) -> None:
+        self.answer_s = 0.0
+        self.untaken = self.most_untaken = self.round_trips = 0
+
+    def image_sent(self) -> None:
+        self.untaken += 1
+        self.most_untaken = max(self.most_untaken, self.untaken)
+
+    def get_item(self, key: str, timeout: float | None = None) -> None:
+        time.sleep(self.answer_s)
+        self.untaken = 0
+        self.round_trips += 1
+
+
+class Scene:
+    def __init__(self, on_image=lambda: None) -> None:
         self.images: list[np.ndarray] = []
+        self._on_image = on_image
 
     def set_background_image(self, image: np.ndarray, **_kwargs) -> None:
         self.images.append(image.copy())
+        self._on_image()
 
 
 class Client:
     client_id = 7
 
     def __init__(self) -> None:
-        self.scene = Scene()
+        self.local_storage = LocalStorage()
+        self.scene = Scene(self.local_storage.image_sent)
         self.notes: list[tuple] = []
 
     def add_notification(self, *args, **kwargs):

@@ -136,7 +136,7 @@ class LivePanel(Panel):
         self._latency: collections.deque[tuple[float, float]] = collections.deque()
         self._geometry: tuple[render.View, render.Letterbox, LiveFrame] | None = None  # of the image on screen
         self._send_lock = threading.Lock()
-        self.pacer = BrowserPacer(self.send, self._round_trip, self._taken, name=f"live-pacer-{view.author}")
+        self.pacer = BrowserPacer(self.send, view.page_round_trip, self._taken, name=f"live-pacer-{view.author}")
         self.start = self.stop = self.record = self.stop_record = self.open_saved = self.name = None
         self.save_floor: Any = None
         self.save_plane: Any = None
@@ -209,10 +209,6 @@ class LivePanel(Panel):
         except Exception:  # noqa: BLE001 - the tab has gone; it is removed on disconnect
             return False
         return True
-
-    def _round_trip(self, timeout_s: float) -> None:
-        """Returns once the page has applied every message sent before (it answers in order)."""
-        self.view.client.local_storage.get_item("ctrack-live-ack", timeout=timeout_s)
 
     def _taken(self, shown: LiveImage, when: float) -> None:
         ms = (when - shown.frame.frame.received_s) * 1e3

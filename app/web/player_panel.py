@@ -16,6 +16,7 @@ from tracker.types import BoxXYWH
 
 NO_EDITS = "*No edits in this tab yet*"
 PLAY, PAUSE = "Play (Space)", "Pause (Space)"  # the button names its hotkey
+PAGE_ANSWER_TIMEOUT_S = 5.0  # a page that has not taken a frame by then is sent the next one anyway
 
 
 def _fmt_box(box: BoxXYWH) -> str:
@@ -192,18 +193,28 @@ class PlayerPanel(Panel):
         """Play in real time: the frame shown is the one due at this instant of the sequence.
 
         When a step costs more than a frame period (a loaded machine), frames are skipped rather
-        than slowing the sequence down, as a video player does; ``sent`` counts frames shown.
+        than slowing the sequence down, as a video player does; ``sent`` counts frames shown. A frame
+        is sent only once the page has taken the one before (a busy page or a slow link shows fewer
+        frames rather than falling behind and keeping the user's own input waiting behind the queue).
         """
         v = self.view
         fps = max(v.ctx.fps, 1.0)
         start_index, last = v.index, v.ctx.n_frames - 1
         t_start = time.perf_counter()
         sent = 0
+        paced = True
         try:
             while self.playing and v.index < last:
                 due = start_index + int((time.perf_counter() - t_start) * fps) + 1
                 v.goto(min(max(due, v.index + 1), last), t0=time.perf_counter(), playback=True)
                 sent += 1
+                if paced:
+                    try:
+                        v.page_round_trip(PAGE_ANSWER_TIMEOUT_S)
+                    except TimeoutError:
+                        pass  # a stalled page: playback goes on, the next frame replaces this one there
+                    except RuntimeError:
+                        paced = False  # no answers from this page: play unpaced, as before
                 wait = t_start + (v.index - start_index) / fps - time.perf_counter()
                 if wait > 0:
                     time.sleep(wait)

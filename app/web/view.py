@@ -196,6 +196,15 @@ class ClientView:
             self.canvas_wh = (width, height)
             self.request_redraw()
 
+    def page_round_trip(self, timeout_s: float) -> None:
+        """Return once this tab's page has applied every message sent to it before (it answers in order).
+
+        viser has no flow control: a sender that does not wait for this can queue frames faster than a
+        busy page or a slow link takes them, and everything the user does then waits behind the queue.
+        Raises TimeoutError if the page did not answer within ``timeout_s``, RuntimeError if the tab has
+        gone (or the browser refuses the local storage the round trip goes through)."""
+        self.client.local_storage.get_item("ctrack-page-ack", timeout=timeout_s)
+
     # -- drawing --------------------------------------------------------------------------------
     def request_redraw(self, *, t0: float | None = None, playback: bool = False) -> None:
         """Redraw now on this thread, or leave it to the redraw already running (latest state wins)."""
