@@ -96,6 +96,21 @@ def test_budget_is_kept(tmp_path: Path, cache_dir: Path, monkeypatch: pytest.Mon
     assert len(_entries(cache_dir)) == 2
 
 
+def test_a_killed_writers_half_written_files_are_removed_not_counted(tmp_path: Path, cache_dir: Path) -> None:
+    import os
+    import time
+
+    sub = cache_dir / "ab"
+    sub.mkdir(parents=True)
+    stale, fresh, image = sub / ".part-stale.npy", sub / ".part-fresh.npy", sub / "ab00-1.npy"
+    for f, size in ((stale, 5000), (fresh, 7000), (image, 300)):
+        f.write_bytes(b"x" * size)
+    old = time.time() - _decoded.STALE_PART_S - 60
+    os.utime(stale, (old, old))
+    assert _decoded._size_of(cache_dir) == 300  # only the stored image counts against the budget
+    assert not stale.exists() and fresh.exists()  # a writer may still be busy with the fresh one
+
+
 def test_bad_budget_is_one_line(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("CTRACK_DECODE_CACHE_MB", "lots")
     with pytest.raises(ValueError, match="CTRACK_DECODE_CACHE_MB: expected a number of megabytes, got 'lots'"):

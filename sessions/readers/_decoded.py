@@ -26,12 +26,14 @@ import os
 import queue
 import tempfile
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
 _DEFAULT_MB = 4096.0
+STALE_PART_S = 600.0  # a half-written file this old is a killed writer's (writing one takes milliseconds)
 _lock = threading.Lock()
 _used: dict[Path, int] = {}  # bytes in each cache folder: counted once per process, then added to
 _off_everywhere = 0  # disabled() blocks open: the decoder threads a block starts see it too
@@ -175,13 +177,20 @@ atexit.register(flush)  # a writer stopped mid-file by the interpreter's exit wo
 
 
 def _size_of(root: Path) -> int:
+    """Bytes of the images stored under ``root``; half-written files left by a killed writer are deleted
+    (nothing reads them, and they would count against the budget for ever)."""
     total = 0
+    now = time.time()
     try:
         for sub in os.scandir(root):
             if sub.is_dir():
                 for entry in os.scandir(sub.path):
                     with contextlib.suppress(OSError):
-                        total += entry.stat().st_size
+                        st = entry.stat()
+                        if not entry.name.startswith(".part-"):
+                            total += st.st_size
+                        elif now - st.st_mtime > STALE_PART_S:
+                            os.unlink(entry.path)
     except OSError:
         return 0
     return total
