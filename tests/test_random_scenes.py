@@ -365,6 +365,23 @@ def test_scenario_specs_errors(text: str, message: str) -> None:
 
 
 @pytest.mark.slow
+def test_a_table_over_written_scenes_breaks_sr_down_as_over_specs(capsys: pytest.CaptureFixture[str],
+                                                                 tmp_path: Path) -> None:
+    """Scenes rendered once with `ctrack synth random --out` are what a tuning loop tables again and again."""
+    written = [str(write_random_scene(tmp_path / f"r{s}", s, 30)) for s in (0, 1)]
+    assert main(["table", "--trackers", "static", *written, "--json", "--workers", "1"]) == 0
+    from_folders = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert main(["table", "--trackers", "static", "--scenarios", "random:0-1", "--frames", "30", "--json",
+                 "--workers", "1"]) == 0
+    from_specs = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert from_folders["format"] == "ctrack.table.breakdown" and from_folders["rows"] == from_specs["rows"]
+    (Path(written[1]) / "scene.json").write_text("{not json")
+    assert main(["table", "--trackers", "static", *written, "--workers", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "scene.json: not JSON" in err[0] and written[1] in err[0]
+
+
+@pytest.mark.slow
 def test_table_breaks_sr_down_by_factor(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     assert main(["table", "--trackers", "static", "--scenarios", "random:0-2,note", "--frames", "30", "--json",
                  "--workers", "1"]) == 0

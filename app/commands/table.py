@@ -172,13 +172,15 @@ def run(args: argparse.Namespace) -> int:
     presets = _parse_assignments(args.preset, "preset")
     params = {name: to_dict(load_params(name, Path(params_files[name]) if name in params_files else None,
                                         presets.get(name, "default"))) for name in trackers}
-    from sessions.synthetic.random_scene import RandomSequence
+    from sessions.synthetic.random_scene import RandomSequence, scene_factors
 
     factors: dict[str, dict[str, str]] = {}
 
     def keep_factors(ref: SequenceRef, seq: Sequence) -> None:
         if isinstance(seq, RandomSequence):
             factors[ref.name] = seq.factors
+        elif (written := scene_factors(ref.path) if Path(ref.path).is_dir() else None) is not None:
+            factors[ref.name] = written  # a random scene written by `ctrack synth random --out`
 
     refs = inputs.resolve(_sequence_specs(args), home=args.home, frames=args.frames, on_open=keep_factors)
     jobs = table_jobs(refs, trackers, seeds, params)

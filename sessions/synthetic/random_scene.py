@@ -90,7 +90,7 @@ __all__ = [
     "DEFAULT_FRAMES", "EDGES", "FACTORS", "KINECT_V1", "LIGHTS", "MAX_OCCLUSIONS", "MOTIONS", "NAME", "SCENE_FORMAT",
     "SCENE_VERSION", "SIZE_BANDS_PX", "SPEED_BANDS_PX", "TEST_SEEDS", "TOF", "TRAIN_SEEDS", "ExitDraw", "Factor",
     "OcclusionDraw", "RandomDraw", "RandomPlan", "RandomSequence", "draw_of", "draw_scene", "list_factors",
-    "scene_json", "split_of", "write_random_scene",
+    "scene_factors", "scene_json", "split_of", "write_random_scene",
 ]
 
 SCENE_FORMAT, SCENE_VERSION = "ctrack.random-scene", 1
@@ -256,6 +256,29 @@ def _json_default(value: Any) -> Any:
 
 def scene_json(seq: RandomSequence) -> str:
     return json.dumps(seq.scene_record(), indent=1, sort_keys=True, ensure_ascii=False, default=_json_default) + "\n"
+
+
+def scene_factors(folder: Path | str) -> dict[str, str] | None:
+    """The factor bands of a written random scene, from the ``scene.json`` beside it (None: no such file,
+    or not one of ours), so a table over written scenes breaks SR down as over ``random:`` specs does.
+    A damaged one is a one-line ValueError naming the file and the field."""
+    path = Path(folder) / "scene.json"
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path}: cannot read it ({err})") from None
+    try:
+        record = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: not JSON ({err.msg}, line {err.lineno})") from None
+    if not isinstance(record, dict) or record.get("format") != SCENE_FORMAT:
+        return None
+    factors = record.get("factors")
+    if not isinstance(factors, dict) or not all(isinstance(v, str) for v in factors.values()):
+        raise ValueError(f"{path}: field 'factors': expected an object of factor → band strings")
+    return factors
 
 
 def write_random_scene(out_dir: Path | str, seed: int, frames: int | None = None, *, overwrite: bool = False,
