@@ -326,3 +326,44 @@ def test_features_at_reuses_a_frames_results_only_for_that_frame_and_layout() ->
     assert core.features_at(grey, xy) is not core.features_at(grey, xy)  # a plain array may be refilled in place
     core.resize(36, 28)
     assert core.features_at(frame, xy).shape == first.shape and not np.array_equal(core.features_at(frame, xy), first)
+
+
+def test_coarse_to_fine_scores_one_candidate_per_cell_then_the_disk_around_the_coarse_best() -> None:
+    # Structure at the box's scale (CT's raw rectangle sums cannot tell pixel noise apart).
+    grey = cv2.resize(_random_grey(1, 25, 30), (240, 200), interpolation=cv2.INTER_LINEAR)
+    box = BoxXYWH(100, 80, 40, 36)
+    exhaustive, c2f = (CompressiveTracker(CTParams(n_features=20, coarse_step_px=s), seed=3) for s in (1, 4))
+    exhaustive.init(grey, box)
+    c2f.init(grey, box)
+    cand = np.array([box.x - 5, box.y + 3], dtype=np.int64) + disk_offsets(25.0)
+    seen: list[np.ndarray] = []
+
+    def log_prior(xy: np.ndarray) -> np.ndarray:
+        seen.append(xy.copy())
+        return np.zeros(len(xy))
+
+    found, best, scores = c2f.detect(grey, cand, log_prior)
+    coarse, fine = seen
+    # The coarse pass: the first candidate of every occupied 4×4 cell of a grid from the set's corner, each once.
+    x0, y0 = cand.min(axis=0)
+    cells = {((int(x) - x0) // 4, (int(y) - y0) // 4) for x, y in cand}
+    assert sorted(((int(x) - x0) // 4, (int(y) - y0) // 4) for x, y in coarse) == sorted(cells)
+    # The fine pass: every other candidate within γf = 10 px of the coarse best (near the trained box).
+    bx, by = coarse[int(np.argmax(scores[: len(coarse)]))]
+    assert (bx - box.x) ** 2 + (by - box.y) ** 2 < 4 * 4 * 2
+    want = {(int(x), int(y)) for x, y in cand if (x - bx) ** 2 + (y - by) ** 2 < 100} - {tuple(c) for c in coarse.tolist()}
+    assert {tuple(c) for c in fine.tolist()} == want
+    assert len(scores) == len(coarse) + len(fine) < len(cand) / 3
+    # Where the maximum is, the search agrees with the exhaustive one, and each score is CT's own.
+    e_found, e_best, e_scores = exhaustive.detect(grey, cand)
+    assert (found, best) == (e_found, e_best)
+    scored = np.concatenate([coarse, fine])
+    index = {tuple(c): i for i, c in enumerate(cand.tolist())}
+    # Bit for bit: both passes read the whole search region's integral image, as the exhaustive search does.
+    np.testing.assert_array_equal(scores, e_scores[[index[tuple(c)] for c in scored.tolist()]])
+    # The same set moved (the next frame's search) is searched the same way.
+    seen.clear()
+    c2f.detect(grey, cand + [3, -2], log_prior)
+    np.testing.assert_array_equal(seen[0], coarse + [3, -2])
+    # A single box (a reference score) is scored as it is.
+    assert len(c2f.detect(grey, np.array([[int(box.x), int(box.y)]]))[2]) == 1

@@ -79,6 +79,17 @@ class CTParams:
     search_radius_px: float = param(25.0, lo=1.0, hi=300.0, step=1.0, unit="px", symbol="γ", group="detection",
                                     doc="Detection: every integer top-left within this distance (exclusive) of "
                                         "the last box. Larger: survives faster motion, slower (quadratic).")
+    coarse_step_px: int = param(1, lo=1, hi=16, step=1, unit="px", symbol="Δc", group="detection",
+                                doc="Coarse-to-fine detection (K. Zhang's Fast Compressive Tracking, PAMI 2014: "
+                                    "Δc = 4): first one candidate per Δc×Δc cell of the frame, then every "
+                                    "candidate within fine_radius_px of the best of those. 1: every candidate "
+                                    "is scored (CT, the paper). Larger: fewer candidates scored, a sharp "
+                                    "maximum between the coarse ones may be missed.")
+    # FCT calls it γf; no symbol here, since the web tool groups the γ-prefixed fields as "CT's sampling radius".
+    fine_radius_px: float = param(10.0, lo=1.0, hi=100.0, step=0.5, unit="px", group="detection",
+                                  doc="Coarse-to-fine detection's second pass: the candidates within this "
+                                      "distance (exclusive) of the coarse best (FCT's γf = 10). Used only when "
+                                      "coarse_step_px > 1.")
     learning_rate: float = param(0.85, lo=0.0, hi=1.0, step=0.01, symbol="λ", group="classifier",
                                  doc="Weight of the old classifier model. Larger: adapts slower, drifts less.")
     grey: GreyConversion = param(GreyConversion.BGR2GRAY, group="input",
@@ -186,6 +197,9 @@ KERNELS_AOT, (_features, _features_grid, _log_likelihoods, _neg_gaps, _add_soft,
 # (78 % of its square) runs 2× faster there, ct-kalman's Gaussian sets (≈40 %) gather.
 _GRID_FILL = 0.6
 
+# Smallest candidate set the coarse-to-fine search splits; a single-box score (rgbd's reference scores) is scored as is.
+_COARSE_MIN = 16
+
 
 def _scores(
     F: np.ndarray, mu1: np.ndarray, a1: np.ndarray, b1: np.ndarray,
@@ -292,13 +306,48 @@ def _inside(xy0: tuple[int, int], offsets: np.ndarray, reach: int, lim: tuple[in
     return kept
 
 
-def _region_integral(grey: Grey, xy: np.ndarray, box_w: int, box_h: int) -> tuple[np.ndarray, int, int, int]:
-    """Integral image of the smallest region holding every box at top-lefts ``xy`` (flat, stride, x0, y0)."""
-    x0, y0 = int(xy[:, 0].min()), int(xy[:, 1].min())
-    x1, y1 = int(xy[:, 0].max()) + box_w, int(xy[:, 1].max()) + box_h
+Bounds = tuple[int, int, int, int]
+"""(x0, y0, x1, y1): the smallest top-left range holding a set of top-lefts, both ends inclusive."""
+
+
+def bounds_of(xy: np.ndarray) -> Bounds:
+    """:data:`Bounds` of the K×2 top-lefts ``xy``."""
+    x, y = xy[:, 0], xy[:, 1]  # 1-D reductions: numpy's axis-0 reduction over two columns is ~10× slower
+    return int(x.min()), int(y.min()), int(x.max()), int(y.max())
+
+
+def _region_integral(
+    grey: Grey, xy: np.ndarray, box_w: int, box_h: int, bounds: Bounds | None = None,
+) -> tuple[np.ndarray, int, int, int]:
+    """Integral image of the smallest region holding every box at top-lefts ``xy`` (or at ``bounds``, which
+    must hold them) as (flat, stride, x0, y0)."""
+    x0, y0, x1, y1 = bounds_of(xy) if bounds is None else bounds
+    x1, y1 = x1 + box_w, y1 + box_h
     # int32 is exact for any region under 8.4 Mpx (255 · area < 2³¹), unlike CV_32F, and half of CV_64F's traffic.
     ii = cv2.integral(grey[y0:y1, x0:x1], sdepth=cv2.CV_32S)
     return ii.ravel(), ii.shape[1], x0, y0
+
+
+class _SearchPlan:
+    """Which candidates of a set (K×2 top-lefts, relative to its corner) the coarse-to-fine search scores:
+    ``coarse``, the first of each step×step cell, and :meth:`fine`, the rest within the fine radius of
+    one of them (computed once per coarse candidate that wins)."""
+
+    def __init__(self, rel: np.ndarray, step: int, radius: float) -> None:
+        self._rel, self._r2 = rel, radius * radius
+        cells = (rel[:, 1] // step) * (int(rel[:, 0].max()) // step + 1) + rel[:, 0] // step
+        self.coarse: np.ndarray = np.unique(cells, return_index=True)[1]
+        self._is_coarse = np.zeros(len(rel), bool)
+        self._is_coarse[self.coarse] = True
+        self._fine: dict[int, np.ndarray] = {}
+
+    def fine(self, i: int) -> np.ndarray:
+        """Indices of the non-coarse candidates within the radius (exclusive) of coarse candidate ``i``."""
+        hit = self._fine.get(i)
+        if hit is None:
+            d = self._rel - self._rel[self.coarse[i]]
+            hit = self._fine[i] = np.flatnonzero(((d * d).sum(axis=1) < self._r2) & ~self._is_coarse)
+        return hit
 
 
 class CompressiveTracker:
@@ -324,6 +373,8 @@ class CompressiveTracker:
         self._memo_frame: GreyFrame | None = None
         self._memo_layout: HaarFeatures | None = None
         self._memo: dict[bytes, np.ndarray] = {}
+        self._memo_integral: tuple[Bounds, tuple[np.ndarray, int, int, int]] | None = None
+        self._plans: dict[bytes, _SearchPlan] = {}  # coarse-to-fine plans by candidate layout
         m = params.n_features
         self.mu_pos, self.sigma_pos = np.zeros(m), np.ones(m)
         self.mu_neg, self.sigma_neg = np.zeros(m), np.ones(m)
@@ -354,29 +405,44 @@ class CompressiveTracker:
         clipped: np.ndarray = np.minimum(out, hi, out=out)
         return clipped
 
-    def features_at(self, grey: Grey, xy: np.ndarray) -> np.ndarray:
+    def features_at(self, grey: Grey, xy: np.ndarray, bounds: Bounds | None = None) -> np.ndarray:
         """M×K feature values of the boxes whose top-left corners are the K×2 int rows of ``xy`` (inside the frame).
+
+        ``bounds`` (holding every row of ``xy``; default: their own) is the top-left range whose region's
+        integral image the values are read from. The values are rectangle sums of that integral, so
+        their last bits depend on where it starts: the coarse-to-fine search reads both its passes
+        from the whole search's region, as the exhaustive search does, and so gets its bits.
 
         On a :class:`GreyFrame` the last few results are kept for that frame (read-only): a lost frame
         scores the same candidates with two models (the running and the first frame's classifier,
-        ``tracker.recovery.using``), and the values depend only on the frame, the layout and ``xy``."""
+        ``tracker.recovery.using``), and the values depend only on the frame, the layout, ``xy`` and
+        ``bounds``; so is the last integral image."""
         feat = self._require_init()
         if not isinstance(grey, GreyFrame):  # a plain array may be a buffer its owner refills in place
-            return self._compute_features(grey, xy)
+            return self._compute_features(grey, xy, bounds)
         if self._memo_frame is not grey or self._memo_layout is not feat:
             self._memo_frame, self._memo_layout, self._memo = grey, feat, {}
-        key = np.ascontiguousarray(xy, dtype=np.int64).tobytes()
+            self._memo_integral = None
+        key = np.ascontiguousarray(xy, dtype=np.int64).tobytes() + repr(bounds).encode()
         hit = self._memo.get(key)
         if hit is None:
             if len(self._memo) >= 8:
                 self._memo.clear()
-            hit = self._memo[key] = self._compute_features(grey, xy)
+            hit = self._memo[key] = self._compute_features(grey, xy, bounds)
             hit.flags.writeable = False
         return hit
 
-    def _compute_features(self, grey: Grey, xy: np.ndarray) -> np.ndarray:
+    def _integral(self, grey: Grey, xy: np.ndarray, bounds: Bounds | None) -> tuple[np.ndarray, int, int, int]:
         w, h = self._size
-        ii, stride, x0, y0 = _region_integral(grey, xy, w, h)
+        if bounds is None or not isinstance(grey, GreyFrame):
+            return _region_integral(grey, xy, w, h, bounds)
+        memo = self._memo_integral  # reset with the feature memo: same frame and layout (so box size)
+        if memo is None or memo[0] != bounds:
+            memo = self._memo_integral = (bounds, _region_integral(grey, xy, w, h, bounds))
+        return memo[1]
+
+    def _compute_features(self, grey: Grey, xy: np.ndarray, bounds: Bounds | None = None) -> np.ndarray:
+        ii, stride, x0, y0 = self._integral(grey, xy, bounds)
         cy, cx, wts, ptr = self._corners
         off = self._offsets.get(stride)
         if off is None:  # the region's row length is the same frame after frame: computed once per layout
@@ -455,10 +521,45 @@ class CompressiveTracker:
         if len(cand) == 0:
             raise ValueError("CT detect: expected at least one candidate, got none")
         cand = self.valid_xy(grey, cand)
-        scores = self.scores_of(self.features_at(grey, cand))
-        best = int(np.argmax(scores if log_prior is None else scores + log_prior(cand)))
+        step = self.params.coarse_step_px
+        if step > 1 and len(cand) >= _COARSE_MIN:
+            cand, scores, ranked = self._coarse_to_fine(grey, cand, step, log_prior)
+        else:
+            scores = self.scores_of(self.features_at(grey, cand))
+            ranked = scores if log_prior is None else scores + log_prior(cand)
+        best = int(np.argmax(ranked))
         w, h = self._size
         return BoxXYWH(float(cand[best, 0]), float(cand[best, 1]), float(w), float(h)), float(scores[best]), scores
+
+    def _coarse_to_fine(
+        self, grey: Grey, cand: np.ndarray, step: int, log_prior: Callable[[np.ndarray], np.ndarray] | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """FCT's two-pass search over the candidate set ``cand``: the first candidate (row-major) of each
+        step×step cell of a grid from the set's top-left corner, then the others within ``fine_radius_px``
+        of the best of those. Returns the candidates scored (coarse, then fine), their scores and their
+        scores plus log prior."""
+        region = bounds_of(cand)
+        plan = self._plan(cand - np.array(region[:2]), step)
+        coarse = cand[plan.coarse]
+        s0 = self.scores_of(self.features_at(grey, coarse, region))
+        r0 = s0 if log_prior is None else s0 + log_prior(coarse)
+        fine = cand[plan.fine(int(np.argmax(r0)))]
+        if len(fine) == 0:
+            return coarse, s0, r0
+        s1 = self.scores_of(self.features_at(grey, fine, region))
+        r1 = s1 if log_prior is None else s1 + log_prior(fine)
+        return np.concatenate([coarse, fine]), np.concatenate([s0, s1]), np.concatenate([r0, r1])
+
+    def _plan(self, rel: np.ndarray, step: int) -> _SearchPlan:
+        """The coarse-to-fine plan of a candidate set given relative to its top-left corner: the same set
+        frame after frame (ct-kalman's cached offsets around a moving prediction) is planned once."""
+        key = rel.tobytes()
+        plan = self._plans.get(key)
+        if plan is None:
+            if len(self._plans) >= 8:
+                self._plans.clear()
+            plan = self._plans[key] = _SearchPlan(rel, step, self.params.fine_radius_px)
+        return plan
 
     def update(self, grey: Grey, box: BoxXYWH) -> None:
         """Resample positives/negatives around ``box`` and blend them into the model with λ."""
