@@ -172,11 +172,6 @@ def test_robot_demo_runs_end_to_end(demos: dict[int, tuple[dict, Path]], seed: i
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
-@pytest.mark.xfail(strict=True, reason="seed 1: rgbd keeps 'tracking' on the book that hides the object and follows "
-                                       "it away; seed 0: tracks through it, re-acquires 16 frames after it lifts "
-                                       "(target 15). near_gate_m 0.2 refuses the book but then the depth recovery "
-                                       "confirms on the floor band at the object's depth and both seeds fail "
-                                       "(docs/experiments.md, round 3); issue #22")
 def test_robot_demo_meets_the_papers_targets(demos: dict[int, tuple[dict, Path]], seed: int) -> None:
     figures, _ = demos[seed]
     assert figures["tracking_deviation_cm"]["p95"] < 5.0

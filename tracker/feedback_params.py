@@ -120,6 +120,12 @@ class FeedbackParams:
         doc="With recover_depth_search: how many of the densest target-depth boxes are tested (each costs a "
         "CT search and a profile).",
     )
+    recover_at_loss: bool = param(
+        True, group="lost",
+        doc="Beyond the paper: while lost, CT's frozen classifier also searches around where the target was last "
+        "tracked well, and the recovery test also looks there: an occluder that passes or is lifted leaves a "
+        "target that stopped where it was.",
+    )
     coast_frames: int = param(
         5, unit="frames", lo=0, hi=30, step=1, symbol="", group="lost",
         doc="Beyond the paper: for up to this many frames after a failure report the last box while "
@@ -139,6 +145,22 @@ class FeedbackParams:
         0.2, unit="", lo=0.0, hi=1.0, step=0.01, symbol="", group="lost",
         doc="Largest Bhattacharyya distance to the pre-loss profile model that counts as the target's depth "
         "being back.",
+    )
+    recover_contrast: bool = param(
+        True, group="lost",
+        doc="Beyond the paper, with recover_by_depth: a depth-profile match counts only where the box's surface "
+        "stands out of its surround (target_depth.surround_contrast) by recover_contrast_frac of what the target's "
+        "did on steady frames: a slanted floor or table at the target's depth has its profile, not its relief.",
+    )
+    recover_contrast_frac: float = param(
+        0.5, unit="", lo=0.0, hi=1.0, step=0.05, symbol="", group="lost",
+        doc="With recover_contrast: the fraction of the target's learnt surround contrast (capped at depth_gate_m) "
+        "a candidate must show. Larger: fewer flat surfaces, a target seen against a nearer background refused.",
+    )
+    surround_width: float = param(
+        0.5, unit="× side", lo=0.05, hi=3.0, step=0.05, symbol="", group="lost",
+        doc="Width of the strips beside a box that surround_contrast compares its surface with, in units of the "
+        "box's side.",
     )
     recover_first_model: bool = param(
         True, group="lost",
@@ -251,11 +273,11 @@ class FeedbackParams:
         "target's depth' elsewhere.",
     )
     near_gate_m: float = param(
-        0.3, unit="m", lo=0.01, hi=10.0, step=0.01, symbol="", group="scale",
+        0.2, unit="m", lo=0.01, hi=10.0, step=0.01, symbol="", group="scale",
         doc="Beyond the paper: how far *in front of* the target's depth a reading may be and still be 'at the "
         "target's depth' (depth_gate_m is the bound behind it). A target cannot come nearer by more between trusted "
-        "frames; a board or a book lying on it can. Equal to depth_gate_m (the default): the symmetric gate. 0.2 gained on "
-        "train but loses the robot demo (docs/experiments.md, round 3).",
+        "frames; a board or a book held over it can. Equal to depth_gate_m: the symmetric gate (docs/experiments.md, "
+        "rounds 3 and 4).",
     )
     scale_min: float = param(
         0.3, unit="×", lo=0.05, hi=1.0, step=0.05, symbol="", group="scale",

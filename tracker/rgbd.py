@@ -50,11 +50,17 @@ docs in :class:`tracker.feedback.FeedbackParams` say what each does):
   nearly empty of the target's depth, is a failure (an exit through an edge otherwise keeps reporting the edge).
 * **Two appearance models vote** (``recover_first_model``, :mod:`tracker.recovery`): the first frame's classifier
   can vouch for a depth-profile match the running one, contaminated before the loss, would veto.
-* **A nearer surface is not the target's depth** (``near_gate_m``, off by default: it loses the robot demo,
-  :func:`tracker.target_depth.at_target_depth`): a
+* **A nearer surface is not the target's depth** (``near_gate_m``, :func:`tracker.target_depth.at_target_depth`): a
   reading counts as the target's depth up to ``depth_gate_m`` behind it but only ``near_gate_m`` in front, so a board
-  0.1–0.3 m in front, or a book laid over the object, is an occluder to every depth check (VR-V's surface, the
-  smoothed depth, the occluder veto, the recovery), not the target.
+  0.2–0.3 m in front, or a book held over the object, is an occluder to every depth check (VR-V's surface, the
+  smoothed depth, the recovery), not the target.
+* **The target stands out of its surround** (``recover_contrast``, :func:`tracker.target_depth.surround_contrast`):
+  a depth-profile match counts only where the box's surface is nearer than the strips beside it by a fraction of
+  what the target's was on steady frames. A floor or table seen at a slant has the target's depth in a band and,
+  in coarse bins, its profile; a plane has no relief.
+* **Look where the target was lost** (``recover_at_loss``): while lost the frozen classifier also searches around
+  the last well-tracked place, and the recovery test looks there: a target that stopped under an occluder is back
+  there when it lifts, wherever CT's wide search and VR-V (on the occluder) went.
 * **A recovery is confirmed at one place** (``recover_same_place``): the passing frames must find the target within
   λ1 of each other; a pass elsewhere is a new candidate and starts the count again.
 * **What a lost frame reports** (``coast_frames``, ``report_recovering``,
@@ -160,7 +166,8 @@ class RGBDTracker(Tracker):
             ref_score=score_at(self.ct.core, GreyFrame(colour_bgr, self.params.ct_kalman.ct.grey), box),
             ref_hist=ref_hist, good_hist=good_hist, depth0=z, depth_smooth=z, depth_at_loss=z, scale=1.0,
         )
-        self._state = replace(self._state, first_model=model_of(self.ct.core), first_ref_score=self._state.ref_score)
+        self._state = replace(self._state, first_model=model_of(self.ct.core), first_ref_score=self._state.ref_score,
+                              contrast_ref=td.surround_contrast(depth_m, box, z, fb) if fb.recover_contrast else None)
         return StepResult(box)
 
     def step(self, colour_bgr: np.ndarray, depth_m: np.ndarray | None) -> StepResult:
@@ -188,6 +195,13 @@ class RGBDTracker(Tracker):
         if testing and fb.recover_depth_search:
             dense_xys = td.densest_boxes(depth_m, s.depth_smooth, self.ct.core.box_size, fb)
             ct_meas, score = self._probe_at_depth(grey, dense_xys, ct_meas, score)
+        loss_xys: list[XY] = []
+        if testing and fb.recover_at_loss:
+            # Where the target was lost: an occluder that passes, or is lifted, leaves a target that stopped there.
+            at_loss, at_loss_score = self._search_around(grey, s.last_good_xy)
+            loss_xys = [at_loss]
+            if at_loss_score > score:
+                ct_meas, score = at_loss, at_loss_score
         surface = None
         if not lost and fb.vrv_surface_check:
             surface = self._surface_check(depth_m, ct_meas, vdet, s.depth_smooth)
@@ -200,8 +214,8 @@ class RGBDTracker(Tracker):
             vdet = dataclasses.replace(vdet, position_xy=ct_meas, target_depth_m=s.depth_smooth)
         # The target's depth histogram where CT found it (before the correction moves the box).
         hist = td.s_hist_hist(depth_m, self._box_at(ct_meas), s.depth_smooth, fb)
-        first_xys = self._first_model_finds(s, grey, dense_xys)
-        places = [ct_meas, vdet.position_xy, *dense_xys, *first_xys]
+        first_xys = self._first_model_finds(s, grey, dense_xys + ([s.last_good_xy] if loss_xys else []))
+        places = [ct_meas, vdet.position_xy, *dense_xys, *loss_xys, *first_xys]
         depth_back = self._depth_back_at(s, grey, depth_m, places) if testing else None
         evidence = self._evidence(
             s, ct_meas, score, vdet, hist,
@@ -296,9 +310,18 @@ class RGBDTracker(Tracker):
             if h is None:
                 continue
             d = td.bhattacharyya(s.good_hist, h)
-            if d < best_d and looks_like_target(self.ct.core, s, grey, box, fb):
+            if d < best_d and self._stands_out(s, depth_m, box) and looks_like_target(self.ct.core, s, grey, box, fb):
                 best, best_d = xy, d
         return best
+
+    def _stands_out(self, s: FusionState, depth_m: np.ndarray, box: BoxXYWH) -> bool:
+        """``recover_contrast``: the box's surface stands out of its surround by ``recover_contrast_frac`` of the
+        target's learnt contrast (capped at ``depth_gate_m``), or its surround cannot be measured."""
+        fb = self.params.feedback
+        if not fb.recover_contrast or s.contrast_ref is None or s.contrast_ref <= 0.0:
+            return True
+        c = td.surround_contrast(depth_m, box, s.depth_smooth, fb)
+        return c is None or c >= fb.recover_contrast_frac * min(s.contrast_ref, fb.depth_gate_m)
 
     def _evidence(
         self, s: FusionState, ct_meas: XY, score: float, vdet: VRVDetail, hist: np.ndarray | None,
@@ -399,6 +422,8 @@ class RGBDTracker(Tracker):
             profile = td.profile(depth_m, a.box, s.depth_smooth, fb)
             if profile is not None:
                 s = replace(s, good_hist=ema(s.good_hist, profile, fb.hist_model_rate))
+            if fb.recover_contrast and (c := td.surround_contrast(depth_m, a.box, s.depth_smooth, fb)) is not None:
+                s = replace(s, contrast_ref=ema(s.contrast_ref, c, fb.hist_model_rate))
         # Only frames the table trusts feed the depth, and only a plausible step of it: an occluder's
         # (or, as the target leaves, the background's) depth would resize the box.
         depth_now = m.vdet.target_depth_m
@@ -512,6 +537,8 @@ _PAPER = RGBDParams(
         recover_score_at_depth=False,
         recover_depth_min_score=-100.0,
         recover_first_model=False,
+        recover_contrast=False,
+        recover_at_loss=False,
         recover_same_place=False,
         vrv_surface_farther=False,
         score_failure=False,

@@ -62,6 +62,9 @@ class FusionState:
     target later is in it (``recover_first_model``)."""
     first_ref_score: float | None = None
     """The first-frame classifier's response at the initial box: ``first_model``'s reference."""
+    contrast_ref: float | None = None
+    """How far the target's surface stood out of its surround (:func:`tracker.target_depth.surround_contrast`) at
+    init, then a running mean over steady frames: ``recover_contrast``'s reference."""
     prev_evidence_xy: XY | None = None
     """Where the previous frame's recovery test looked (its result), while lost: ``recover_same_place``."""
 

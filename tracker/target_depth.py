@@ -113,6 +113,54 @@ def profile(depth_m: np.ndarray, box: BoxXYWH, z: float | None, params: Feedback
     return hist_of(readings, lo, bins, params.hist_bin_m)
 
 
+def _strip_median(depth_m: np.ndarray, x0: int, y0: int, x1: int, y1: int, max_readings: int) -> float | None:
+    """Median of the readings in the pixel rectangle [x0, x1) × [y0, y1), clipped to the image; None when the
+    clipped rectangle holds fewer readings than half its unclipped area (mostly outside the image or holes)."""
+    h, w = depth_m.shape
+    area = max(x1 - x0, 0) * max(y1 - y0, 0)
+    sub = depth_m[max(y0, 0) : min(max(y1, 0), h), max(x0, 0) : min(max(x1, 0), w)]
+    k = grid_step(sub.size, max_readings)
+    if k > 1:
+        sub = sub[k // 2 :: k, k // 2 :: k]
+        area //= k * k
+    readings = sub[sub > 0.0]
+    if area == 0 or 2 * readings.size < area:
+        return None
+    return median(readings)
+
+
+def surround_contrast(
+    depth_m: np.ndarray, box: BoxXYWH, z: float | None, params: FeedbackParams,
+) -> float | None:
+    """How far the box's target-depth surface stands in front of its surround, m: for each image axis, the mean
+    of the median depths of the two strips beside the box (``surround_width`` × its side wide) minus the surface's
+    depth (the median of the box's readings at the target depth ``z``); the larger of the two axes.
+
+    A plane seen at any slant is linear in depth across a box, so the two strips' mean is its depth at the box
+    and the contrast is about 0 (a sloped floor, a table top); an object standing out of its surround — a dome on
+    a table, a board in front of a wall — gives its height above it. The larger axis: an occluder or a neighbour
+    on one side of the box lowers one axis, not both. None without a surface at ``z`` or without a pair of
+    strips inside the image."""
+    if z is None:
+        return None
+    readings = box_readings(depth_m, box, params.max_box_readings)
+    near = readings[at_target_depth(readings, z, params)]
+    if near.size == 0:
+        return None
+    surface = median(near)
+    rows, cols = box_slices(box, depth_m.shape[1], depth_m.shape[0])
+    bx0, bx1, by0, by1 = cols.start, cols.stop, rows.start, rows.stop
+    mx = max(1, int(round(params.surround_width * (bx1 - bx0))))
+    my = max(1, int(round(params.surround_width * (by1 - by0))))
+    m = params.max_box_readings
+    pairs = (
+        (_strip_median(depth_m, bx0 - mx, by0, bx0, by1, m), _strip_median(depth_m, bx1, by0, bx1 + mx, by1, m)),
+        (_strip_median(depth_m, bx0, by0 - my, bx1, by0, m), _strip_median(depth_m, bx0, by1, bx1, by1 + my, m)),
+    )
+    axes = [(a + b) / 2.0 - surface for a, b in pairs if a is not None and b is not None]
+    return max(axes) if axes else None
+
+
 def fill(depth_m: np.ndarray, box: BoxXYWH, z: float | None, params: FeedbackParams) -> float:
     """The fraction of the box's readings within ``depth_gate_m`` of ``z`` (0 without one)."""
     if z is None:
