@@ -97,3 +97,16 @@ def test_the_floor_band_at_the_targets_depth_is_not_a_recovery(contrast: bool) -
     if contrast:
         back = min(i for i in range(35, 45) if modes[i] is Mode.TRACKING)
         assert back - 35 <= 3
+
+
+def test_a_box_whose_surround_cannot_be_measured_is_no_evidence() -> None:
+    """A box in an image corner has no strip pair inside the image: no relief measured, so no depth recovery there
+    (robot demo seed 2 confirmed a recovery on VR-V's box clipped in the bottom-left corner)."""
+    tracker = registry.create("rgbd", registry.get("rgbd").default_params(), 0)
+    colour, depth = scene(1, range(0))[0]
+    tracker.init(colour, depth, BOX)
+    s = tracker.state
+    assert s.contrast_ref is not None and s.contrast_ref > 0.02
+    assert tracker._stands_out(s, depth, BOX)
+    assert not tracker._stands_out(s, depth, BoxXYWH(0.0, 0.0, 30.0, 30.0))
+    assert not tracker._stands_out(s, depth, BoxXYWH(200.0, 20.0, 30.0, 30.0))  # the slanted floor

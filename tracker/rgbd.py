@@ -316,12 +316,13 @@ class RGBDTracker(Tracker):
 
     def _stands_out(self, s: FusionState, depth_m: np.ndarray, box: BoxXYWH) -> bool:
         """``recover_contrast``: the box's surface stands out of its surround by ``recover_contrast_frac`` of the
-        target's learnt contrast (capped at ``depth_gate_m``), or its surround cannot be measured."""
+        target's learnt contrast (capped at ``depth_gate_m``). A surround that cannot be measured (a box in an image
+        corner) shows no relief: no evidence of the target."""
         fb = self.params.feedback
         if not fb.recover_contrast or s.contrast_ref is None or s.contrast_ref <= 0.0:
             return True
         c = td.surround_contrast(depth_m, box, s.depth_smooth, fb)
-        return c is None or c >= fb.recover_contrast_frac * min(s.contrast_ref, fb.depth_gate_m)
+        return c is not None and c >= fb.recover_contrast_frac * min(s.contrast_ref, fb.depth_gate_m)
 
     def _evidence(
         self, s: FusionState, ct_meas: XY, score: float, vdet: VRVDetail, hist: np.ndarray | None,
