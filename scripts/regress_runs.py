@@ -6,7 +6,8 @@ SCENES_DIR holds sequences written by ``ctrack synth NAME --out SCENES_DIR/NAME-
 folders). For each (scene, tracker, seed) it writes OUT_DIR/SCENE/TRACKER-sSEED.txt (the boxes, as ``ctrack
 track`` writes them) and .jsonl (``ctrack track --trace`` without ``time_ms``). Run it once on the old code
 and once on the new one, then ``diff -r OLD NEW`` (or cmp file by file): a speed change that keeps results
-leaves no difference.
+leaves no difference. The code run is this script's own checkout, whichever venv runs it (so one venv can
+run an old checkout's copy of the script against the new one's); the first line printed names it.
 """
 
 from __future__ import annotations
@@ -16,9 +17,12 @@ import json
 import sys
 from pathlib import Path
 
-from app.running import FrameCache, iter_records_json, load_params, open_sequence_arg, track
-from sessions.results import write_results
-from tracker import registry
+CHECKOUT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(CHECKOUT))  # not the venv's editable install, which may be another checkout
+
+from app.running import FrameCache, iter_records_json, load_params, open_sequence_arg, track  # noqa: E402
+from sessions.results import write_results  # noqa: E402
+from tracker import registry  # noqa: E402
 
 
 def main() -> int:
@@ -29,6 +33,9 @@ def main() -> int:
     ap.add_argument("--seeds", default="0,1,2")
     args = ap.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
+    import app
+
+    print(f"regress_runs: code from {Path(app.__file__).resolve().parents[1]}", flush=True)
     for scene in sorted(p for p in args.scenes.iterdir() if p.is_dir()):
         seq = open_sequence_arg(str(scene))
         start, _ = seq.first_box()
