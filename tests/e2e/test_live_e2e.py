@@ -42,8 +42,10 @@ def _open(browser, url: str, context=None):
 
 
 def _status(page) -> str:
-    loc = page.locator("p", has_text=re.compile(r"Live: ")).first
-    return loc.inner_text() if loc.count() else ""
+    # Read what is there now: the status is re-rendered every second, and a count-then-read could wait 30 s
+    # for a paragraph that had just been replaced.
+    texts = page.locator("p", has_text=re.compile(r"Live: ")).all_inner_texts()
+    return texts[0] if texts else ""
 
 
 def _streaming(page) -> bool:

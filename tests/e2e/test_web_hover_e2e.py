@@ -25,11 +25,12 @@ NOTES = Path("/work/notes")  # where the helper's screenshots go when it exists 
 
 
 def _reading(tab: Tab) -> tuple[int, int, float] | None:
-    loc = tab.page.get_by_text(READING).first
-    if not loc.count():
-        return None
-    m = READING.search(loc.inner_text())
-    return (int(m[1]), int(m[2]), float(m[3])) if m else None
+    # The texts there are now, without waiting: a count-then-read raced the readout clearing (the moment the
+    # last check waits for), and the read then waited 30 s for an element that had gone.
+    for text in tab.page.get_by_text(READING).all_inner_texts():
+        if m := READING.search(text):
+            return int(m[1]), int(m[2]), float(m[3])
+    return None
 
 
 def _shot(tab: Tab, artifacts: Path, name: str) -> None:
